@@ -59,6 +59,7 @@ const std::map<std::string, Field>& schema() {
       {"max_depth", field(&Config::max_depth)},
       {"min_depth_bin", field(&Config::min_depth_bin)},
       {"max_depth_bin", field(&Config::max_depth_bin)},
+      {"initial_depth", field(&Config::initial_depth)},
       {"pretrained", field(&Config::pretrained)},
       {"init_from", field(&Config::init_from)},
       {"domd", field(&Config::domd)},
@@ -74,6 +75,7 @@ const std::map<std::string, Field>& schema() {
       {"epochs", field(&Config::epochs)},
       {"max_steps", field(&Config::max_steps)},
       {"lr_step_epochs", field(&Config::lr_step_epochs)},
+      {"lr_step_steps", field(&Config::lr_step_steps)},
       {"lr_gamma", field(&Config::lr_gamma)},
       {"freeze_after_steps", field(&Config::freeze_after_steps)},
       {"ssim_weight", field(&Config::ssim_weight)},
@@ -155,6 +157,11 @@ void validate(const Config& c) {
   DD_CHECK(c.num_depth_bins >= 2, "config: 'num_depth_bins' must be >= 2, got ", c.num_depth_bins);
   DD_CHECK(c.min_depth > 0 && c.max_depth > c.min_depth,
            "config: need 0 < 'min_depth' < 'max_depth', got ", c.min_depth, " and ", c.max_depth);
+  DD_CHECK(
+      c.initial_depth == 0 || (c.initial_depth > c.min_depth && c.initial_depth < c.max_depth),
+      "config: 'initial_depth' must be 0 (Monodepth2's initialisation) or inside ('min_depth', "
+      "'max_depth'), got ",
+      c.initial_depth);
   DD_CHECK(c.min_depth_bin > 0 && c.max_depth_bin > c.min_depth_bin,
            "config: need 0 < 'min_depth_bin' < 'max_depth_bin', got ", c.min_depth_bin, " and ",
            c.max_depth_bin);
@@ -167,6 +174,7 @@ void validate(const Config& c) {
   DD_CHECK(c.epochs >= 1, "config: 'epochs' must be >= 1, got ", c.epochs);
   DD_CHECK(c.max_steps >= 0, "config: 'max_steps' must be >= 0, got ", c.max_steps);
   DD_CHECK(c.lr_step_epochs >= 1, "config: 'lr_step_epochs' must be >= 1, got ", c.lr_step_epochs);
+  DD_CHECK(c.lr_step_steps >= 0, "config: 'lr_step_steps' must be >= 0, got ", c.lr_step_steps);
   DD_CHECK(c.lr_gamma > 0 && c.lr_gamma <= 1, "config: 'lr_gamma' must be in (0, 1], got ",
            c.lr_gamma);
   DD_CHECK(c.freeze_after_steps >= 0, "config: 'freeze_after_steps' must be >= 0, got ",

@@ -31,8 +31,11 @@ struct Config {
   int64_t num_depth_bins = 96;
   double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range
   double min_depth_bin = 0.1, max_depth_bin = 20.0;  // initial cost-volume bounds (adapted)
-  std::string pretrained = "";                       // optional safetensors of an ImageNet ResNet18
-  std::string init_from = "";  // optional checkpoint whose model weights start the training
+  // Depth that the disparity heads output before training (their bias is set to match); 0 keeps
+  // Monodepth2's initialisation, whose sigmoid 0.5 starts every pixel at about 2 * min_depth.
+  double initial_depth = 0.0;
+  std::string pretrained = "";  // optional safetensors of an ImageNet ResNet18
+  std::string init_from = "";   // optional checkpoint whose model weights start the training
 
   // ---- Table 3 switches ----
   bool domd = true;                   // dynamic object motion disentanglement (Eq. 1-2)
@@ -50,6 +53,7 @@ struct Config {
   int64_t epochs = 20;
   int64_t max_steps = 0;  // 0 = epochs decide
   int64_t lr_step_epochs = 15;
+  int64_t lr_step_steps = 0;  // > 0: StepLR counts optimiser steps instead of epochs
   double lr_gamma = 0.1;
   int64_t freeze_after_steps = 0;  // freeze the depth prior and pose nets after N steps (0 = never)
   double ssim_weight = 0.85;

@@ -47,6 +47,13 @@ DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config
   matching = register_module(
       "matching", std::make_shared<MatchingNet>(
                       cfg.num_depth_bins, AdaptiveBins{cfg.min_depth_bin, cfg.max_depth_bin}, gen));
+  if (cfg.initial_depth > 0) {
+    // The sigmoid output s with 1 / (1/max + (1/min - 1/max) s) = initial_depth (METHOD.md 2).
+    const double s =
+        (1 / cfg.initial_depth - 1 / cfg.max_depth) / (1 / cfg.min_depth - 1 / cfg.max_depth);
+    prior->depth->set_initial_disparity(static_cast<float>(s));
+    matching->depth->set_initial_disparity(static_cast<float>(s));
+  }
 }
 
 CostVolumeOptions DynamicDepthModel::cost_volume_options() const {

@@ -52,7 +52,7 @@ Tensor MatchingEncoder::hypotheses() const {
   return Tensor::linspace(min_depth_bin.item(), max_depth_bin.item(), num_bins);
 }
 
-void MatchingEncoder::update_bins(const Tensor& prior_depth) {
+void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor) {
   DD_CHECK(prior_depth.dim() == 4 && prior_depth.size(1) == 1,
            "MatchingEncoder::update_bins: depth must be [B, 1, H, W], got ",
            prior_depth.shape_str());
@@ -60,7 +60,7 @@ void MatchingEncoder::update_bins(const Tensor& prior_depth) {
   const Tensor flat = prior_depth.detach().reshape({prior_depth.size(0), -1});
   const double mean_min = mean(min(flat, 1).first).item();
   const double mean_max = mean(max(flat, 1).first).item();
-  const double new_min = std::max(0.1, 0.9 * mean_min), new_max = 1.1 * mean_max;
+  const double new_min = std::max(floor, 0.9 * mean_min), new_max = 1.1 * mean_max;
   min_depth_bin.data()[0] = float(0.99 * min_depth_bin.item() + 0.01 * new_min);
   max_depth_bin.data()[0] = float(0.99 * max_depth_bin.item() + 0.01 * new_max);
 }

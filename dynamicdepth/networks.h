@@ -70,10 +70,10 @@ class MatchingEncoder : public nn::ResNet18Encoder {
 
   // The 96 hypotheses, linearly spaced in [min_depth_bin, max_depth_bin]: [P].
   Tensor hypotheses() const;
-  // After each training step (METHOD.md section 3): new_min = max(0.1, 0.9 * mean over the batch
+  // After each training step (METHOD.md section 3): new_min = max(floor, 0.9 * mean over the batch
   // of each sample's minimum D^pr), new_max = 1.1 * mean of the maxima; each bound moves as
-  // 0.99 old + 0.01 new. prior_depth [B, 1, H, W].
-  void update_bins(const Tensor& prior_depth);
+  // 0.99 old + 0.01 new. prior_depth [B, 1, H, W]; floor is the model's min_depth (METHOD.md: 0.1).
+  void update_bins(const Tensor& prior_depth, double floor = 0.1);
 
   int64_t num_bins;
   std::shared_ptr<nn::Conv2d> reduce_conv;  // reduce_conv.0: 3x3, 64 + P -> 64, then ReLU

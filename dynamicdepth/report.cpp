@@ -52,6 +52,9 @@ std::vector<ReportRow> standard_rows(const EvalResult& final_depth, const EvalRe
 
 std::string format_table(const std::vector<ReportRow>& rows, bool dynamic, TableFormat format) {
   DD_CHECK(!rows.empty(), "format_table: no rows");
+  if (dynamic && rows.front().result.images_dynamic == 0)
+    // A table of zeros would read as a perfect score.
+    return "Dynamic objects (Table 2): no image has ground truth on a dynamic object\n";
   std::string out = heading(rows.front(), dynamic) + "\n";
   if (format == TableFormat::Markdown) {
     out += "\n| Method |";

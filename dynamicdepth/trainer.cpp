@@ -108,7 +108,10 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   nn::AdamOptions adam;
   adam.lr = config_.lr;
   adam_ = std::make_unique<nn::Adam>(model_->named_parameters(), adam);
-  scheduler_ = std::make_unique<nn::StepLR>(*adam_, config_.lr_step_epochs, config_.lr_gamma);
+  // StepLR counts epochs (METHOD.md's 15) or, for short runs, optimiser steps.
+  scheduler_ = std::make_unique<nn::StepLR>(
+      *adam_, config_.lr_step_steps > 0 ? config_.lr_step_steps : config_.lr_step_epochs,
+      config_.lr_gamma);
   train_set_ = open_dataset(config_, config_.split, true);
   val_set_ = open_dataset(config_, config_.val_split, false);
   DD_CHECK(train_set_->size() >= config_.batch_size, "train: the ", config_.split, " split of ",
@@ -131,7 +134,7 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   if (!options_.resume.empty()) {
     LoadedCheckpoint ck = load_checkpoint(options_.resume, *model_, *adam_, gen_);
     position_ = ck.position;
-    scheduler_->set_epoch(position_.epoch);
+    if (config_.lr_step_steps == 0) scheduler_->set_epoch(position_.epoch);
     if (position_.frozen) model_->freeze_prior_and_pose(true);
   }
 }
@@ -199,9 +202,15 @@ void Trainer::write_curves() const {
     write_curves_png(config_.out_dir + "/loss_curves.png", values_of(loss), o);
   }
   if (!val.empty()) {
+    // RMSE (metres) on its own plot: on the axis of the ratios (Abs Rel, delta) it flattens them.
+    std::vector<CurveSeries> ratios, rmse;
+    for (const auto& [k, s] : val)
+      (k.find("rmse") != std::string::npos ? rmse : ratios).push_back(s);
     CurveOptions o;
-    o.title = "validation";
-    write_curves_png(config_.out_dir + "/val_curves.png", values_of(val), o);
+    o.title = "validation: Abs Rel and delta < 1.25";
+    if (!ratios.empty()) write_curves_png(config_.out_dir + "/val_curves.png", ratios, o);
+    o.title = "validation: RMSE (m)";
+    if (!rmse.empty()) write_curves_png(config_.out_dir + "/val_rmse_curves.png", rmse, o);
   }
 }
 
@@ -236,6 +245,9 @@ TrainSummary Trainer::run() {
     while (position_.step < total_steps_ && loader.next(batch)) {
       const Phase phase = phase_for(position_.step);
       apply_phase(phase);
+      // Step k (from 0) runs at base_lr * gamma^(k / lr_step_steps), as torch's StepLR stepped
+      // once per iteration.
+      if (config_.lr_step_steps > 0) scheduler_->set_epoch(position_.step);
       adam_->zero_grad();
       StepResult r = model_->training_step(batch, phase, gen_);
       for (const auto& [name, t] : r.terms)
@@ -246,7 +258,7 @@ TrainSummary Trainer::run() {
         check_finite("the gradient of '" + name + "'", sum(p.grad()).item(), position_.step);
       }
       adam_->step();
-      model_->matching->encoder->update_bins(r.depth_prior);
+      model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth);
       position_.step++;
       position_.batch++;
       steps_this_run++;
@@ -267,7 +279,11 @@ TrainSummary Trainer::run() {
         std::ofstream(config_.out_dir + "/log.jsonl", std::ios::app) << j.dump() << "\n";
       }
       if (bar) {
+        // The total and each net's photometric term (every term is in log.jsonl).
         std::string suffix = "loss " + fixed(r.total.item(), 4);
+        for (const auto& [name, t] : r.terms)
+          if (name.find("reprojection") != std::string::npos)
+            suffix += " " + name.substr(0, name.find('/')) + " " + fixed(t.item(), 4);
         bar->update(position_.step, suffix);
       }
       if (position_.step % config_.val_every == 0) validate(position_.step);
@@ -287,7 +303,7 @@ TrainSummary Trainer::run() {
     if (position_.step >= total_steps_ && position_.batch < loader.batches_per_epoch()) break;
     position_.epoch++;
     position_.batch = 0;
-    scheduler_->step();
+    if (config_.lr_step_steps == 0) scheduler_->step();
   }
   if (bar) bar->finish();
   save();

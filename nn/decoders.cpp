@@ -1,5 +1,7 @@
 #include "nn/decoders.h"
 
+#include <cmath>
+
 namespace dd::nn {
 
 DepthDecoder::DepthDecoder(Generator& gen, std::array<int64_t, 5> enc) {
@@ -37,6 +39,16 @@ std::vector<Tensor> DepthDecoder::forward(const std::vector<Tensor>& features) c
     if (i < 4) disparities[i] = sigmoid(dispconv[i]->forward(x));
   }
   return disparities;
+}
+
+void DepthDecoder::set_initial_disparity(float sigmoid_out) {
+  DD_CHECK(sigmoid_out > 0 && sigmoid_out < 1,
+           "DepthDecoder::set_initial_disparity: need a value in (0, 1), got ", sigmoid_out);
+  const float logit = std::log(sigmoid_out / (1 - sigmoid_out));
+  for (auto& head : dispconv) {
+    float* b = head->conv->bias.data();
+    for (int64_t c = 0; c < head->conv->bias.numel(); ++c) b[c] = logit;
+  }
 }
 
 PoseDecoder::PoseDecoder(Generator& gen, int64_t enc) {

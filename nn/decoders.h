@@ -22,6 +22,9 @@ class DepthDecoder : public Module {
   // features: the five encoder maps -> disparities in (0, 1) at scales 0..3:
   //   [B, 1, H, W], [B, 1, H/2, W/2], [B, 1, H/4, W/4], [B, 1, H/8, W/8] (H, W of the input image).
   std::vector<Tensor> forward(const std::vector<Tensor>& features) const;
+  // Sets every disparity head's bias to logit(sigmoid_out), so that an untrained decoder outputs
+  // about sigmoid_out (the heads' weights stay as initialised). sigmoid_out in (0, 1).
+  void set_initial_disparity(float sigmoid_out);
 
   static constexpr int64_t kChannels[5] = {16, 32, 64, 128, 256};
   std::array<std::shared_ptr<ConvBlock>, 5> upconv0, upconv1;  // indexed by level i

@@ -166,7 +166,7 @@ Command add_demo(CLI::App& app) {
         "\n## KITTI drive 0023, 7 frames fitted without depth (Garg crop)\n\n" +
         format_report(kitti_rows, TableFormat::Markdown);
     write_file_atomic(a->out + "/tables.md", tables);
-    for (const char* curve : {"loss_curves.png", "val_curves.png"}) {
+    for (const char* curve : {"loss_curves.png", "val_curves.png", "val_rmse_curves.png"}) {
       const fs::path from = fs::path(config.out_dir) / curve;
       if (fs::exists(from))
         fs::copy_file(from, fs::path(a->out) / curve, fs::copy_options::overwrite_existing);

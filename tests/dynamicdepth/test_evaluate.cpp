@@ -322,6 +322,14 @@ TEST_CASE("report: tables in the paper's layout, markdown and JSON", "[evaluate]
     CHECK(j["final"].contains(k));
     CHECK(j["final"].contains(std::string(k) + "_dynamic"));
   }
+  // No dynamic ground truth (KITTI's seven frames): the Table 2 part says so instead of zeros.
+  ddd::Evaluator static_only;
+  static_only.add(map_of({1, 4}, 1, 2), map_of({2, 4}, 1, 2), map_of({0, 0}, 1, 2));
+  const auto static_rows =
+      ddd::standard_rows(static_only.result(), static_only.result(), static_only.result());
+  CHECK_THAT(ddd::format_table(static_rows, true, ddd::TableFormat::Markdown),
+             Catch::Equals("Dynamic objects (Table 2): no image has ground truth on a dynamic "
+                           "object\n"));
   auto dup = rows;
   dup[1].key = "final";
   CHECK_THROWS_WITH(ddd::report_json(dup), Catch::Contains("duplicate key \"final\""));

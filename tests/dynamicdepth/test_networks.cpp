@@ -1,10 +1,15 @@
 // The method's networks: shapes, the cost volume wired in after layer1, the adaptive bins rule.
+#include <algorithm>
 #include <catch2/catch.hpp>
+#include <vector>
 
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "dynamicdepth/config.h"
+#include "dynamicdepth/model.h"
 #include "dynamicdepth/networks.h"
 #include "geometry/camera.h"
+#include "geometry/project.h"
 
 using namespace dd;
 using namespace dd::dynamicdepth;
@@ -58,4 +63,33 @@ TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[ne
   CHECK(h.numel() == 96);
   CHECK(h.at({0}) == Approx(0.126));
   CHECK(h.at({95}) == Approx(20.02));
+}
+
+TEST_CASE("initial_depth sets the disparity heads so an untrained model starts near that depth",
+          "[networks]") {
+  Config c;
+  c.initial_depth = 3.0;
+  Generator gen(3);
+  DynamicDepthModel model(c, gen);
+  // 1 / (1/100 + (1/0.1 - 1/100) s) = 3  ->  s = (1/3 - 0.01) / 9.99 = 0.032365, logit -3.3980.
+  for (const auto* decoder : {model.prior->depth.get(), model.matching->depth.get()})
+    for (const auto& head : decoder->dispconv)
+      for (int64_t i = 0; i < head->conv->bias.numel(); ++i)
+        CHECK(head->conv->bias.data()[i] == Approx(-3.3980).margin(1e-3));
+  // The heads' random weights move each logit by a few tenths, so the untrained depth of a random
+  // image stays within a factor 1.5 of 3 (Monodepth2's own start, sigmoid 0.5, is 0.2).
+  NoGradGuard no_grad;
+  model.eval();
+  Tensor image = Tensor::rand({1, 3, 64, 96}, gen);
+  const Tensor depth = geometry::disp_to_depth(model.prior->forward(image)[0], 0.1f, 100.f);
+  const float* d = depth.data();
+  std::vector<float> v(d, d + depth.numel());
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  CHECK(v[v.size() / 2] > 2.f);
+  CHECK(v[v.size() / 2] < 4.5f);
+}
+
+TEST_CASE("initial_depth outside (min_depth, max_depth) is refused by name", "[networks]") {
+  CHECK_THROWS_WITH(config_from_json(R"({"initial_depth": 200})", "cfg.json"),
+                    Catch::Contains("'initial_depth' must be 0"));
 }

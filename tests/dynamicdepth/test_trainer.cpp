@@ -3,6 +3,10 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
 
 #include "dynamicdepth/data/loader.h"
 #include "dynamicdepth/synth/synth.h"
@@ -77,6 +81,44 @@ TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[train
   CHECK(differing == 0);  // bit for bit, bins and BatchNorm statistics included
   CHECK(fs::exists(a + "/log.jsonl"));
   CHECK(fs::exists(a + "/loss_curves.png"));
+}
+
+TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also across a resume",
+          "[trainer]") {
+  const std::string a = (fs::temp_directory_path() / "dd_train_lr_a").string();
+  const std::string b = (fs::temp_directory_path() / "dd_train_lr_b").string();
+  fs::remove_all(a);
+  fs::remove_all(b);
+  Config c = tiny_config(a);
+  c.lr = 1e-4;
+  c.lr_step_steps = 3;
+  c.lr_gamma = 0.5;
+  Trainer straight(c, TrainOptions{"", 0, true, {}});
+  straight.run();
+  // Steps 0, 1, 2 run at 1e-4 and step 3 at 0.5e-4; the log line of step k + 1 shows step k's lr.
+  std::vector<double> lrs;
+  std::ifstream log(a + "/log.jsonl");
+  for (std::string line; std::getline(log, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("lr")) lrs.push_back(j["lr"].get<double>());
+  }
+  REQUIRE(lrs.size() == 4);
+  CHECK(lrs[0] == Approx(1e-4));
+  CHECK(lrs[2] == Approx(1e-4));
+  CHECK(lrs[3] == Approx(0.5e-4));
+
+  c.out_dir = b;
+  Trainer first(c, TrainOptions{"", 2, true, {}});
+  first.run();
+  Trainer second(c, TrainOptions{b + "/checkpoint.safetensors", 0, true, {}});
+  second.run();
+  const nn::StateDict wa = straight.model().state_dict(), wb = second.model().state_dict();
+  int64_t differing = 0;
+  for (const auto& [name, t] : wa) {
+    const auto va = t.to_vector(), vb = wb.at(name).to_vector();
+    for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
+  }
+  CHECK(differing == 0);
 }
 
 TEST_CASE("a NaN in the inputs stops the step with the term named", "[trainer]") {
