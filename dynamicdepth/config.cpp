@@ -78,7 +78,6 @@ const std::map<std::string, Field>& schema() {
       {"lr_step_steps", field(&Config::lr_step_steps)},
       {"lr_gamma", field(&Config::lr_gamma)},
       {"freeze_after_steps", field(&Config::freeze_after_steps)},
-      {"prior_warmup_steps", field(&Config::prior_warmup_steps)},
       {"ssim_weight", field(&Config::ssim_weight)},
       {"smoothness_weight", field(&Config::smoothness_weight)},
       {"seed", field(&Config::seed)},
@@ -180,11 +179,6 @@ void validate(const Config& c) {
            c.lr_gamma);
   DD_CHECK(c.freeze_after_steps >= 0, "config: 'freeze_after_steps' must be >= 0, got ",
            c.freeze_after_steps);
-  DD_CHECK(c.prior_warmup_steps >= 0, "config: 'prior_warmup_steps' must be >= 0, got ",
-           c.prior_warmup_steps);
-  DD_CHECK(c.freeze_after_steps == 0 || c.prior_warmup_steps < c.freeze_after_steps,
-           "config: 'prior_warmup_steps' (", c.prior_warmup_steps,
-           ") must end before 'freeze_after_steps' (", c.freeze_after_steps, ")");
   DD_CHECK(c.ssim_weight >= 0 && c.ssim_weight <= 1,
            "config: 'ssim_weight' must be in [0, 1], got ", c.ssim_weight);
   DD_CHECK(c.smoothness_weight >= 0, "config: 'smoothness_weight' must be >= 0, got ",

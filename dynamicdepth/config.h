@@ -56,8 +56,6 @@ struct Config {
   int64_t lr_step_steps = 0;  // > 0: StepLR counts optimiser steps instead of epochs
   double lr_gamma = 0.1;
   int64_t freeze_after_steps = 0;  // freeze the depth prior and pose nets after N steps (0 = never)
-  int64_t prior_warmup_steps =
-      0;  // joint training: the first N steps train the prior and pose only
   double ssim_weight = 0.85;
   double smoothness_weight = 1e-3;
   uint64_t seed = 0;

@@ -148,9 +148,6 @@ Phase Trainer::phase_for(int64_t step) const {
   if (config_.freeze_after_steps > 0 && step >= config_.freeze_after_steps) {
     return Phase::MultiFrame;
   }
-  // A warm-up of the prior alone: until the pose net's translations have grown, the photometric
-  // loss cannot tell depths apart, and the multi-frame net would learn from noise.
-  if (step < config_.prior_warmup_steps) return Phase::PriorOnly;
   return Phase::Joint;
 }
 

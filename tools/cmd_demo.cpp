@@ -135,6 +135,7 @@ Command add_demo(CLI::App& app) {
     kc.init_from = checkpoint;
     kc.out_dir = a->out + "/kitti_fit";
     kc.max_steps = a->kitti_steps;
+    kc.lr_step_steps = 0;  // a short fit from trained weights: the config's learning rate
     kc.batch_size = 2;
     kc.val_every = kc.max_steps;
     kc.val_split = "all";

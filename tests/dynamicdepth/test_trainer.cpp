@@ -121,26 +121,6 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
   CHECK(differing == 0);
 }
 
-TEST_CASE("prior_warmup_steps trains the prior and pose alone first, then jointly", "[trainer]") {
-  const std::string a = (fs::temp_directory_path() / "dd_train_warmup").string();
-  fs::remove_all(a);
-  Config c = tiny_config(a);
-  c.max_steps = 3;
-  c.prior_warmup_steps = 2;
-  Trainer trainer(c, TrainOptions{"", 0, true, {}});
-  trainer.run();
-  // Steps 0 and 1 (log lines "step" 1 and 2) have only prior terms; step 2 has the multi-frame's.
-  std::vector<bool> has_multi;
-  std::ifstream log(a + "/log.jsonl");
-  for (std::string line; std::getline(log, line);) {
-    const auto j = nlohmann::json::parse(line);
-    if (!j.contains("loss")) continue;
-    CHECK(j["loss"].contains("prior/reprojection"));
-    has_multi.push_back(j["loss"].contains("multi/reprojection"));
-  }
-  CHECK(has_multi == std::vector<bool>{false, false, true});
-}
-
 TEST_CASE("a NaN in the inputs stops the step with the term named", "[trainer]") {
   Config c = tiny_config("unused");
   auto dataset = open_dataset(c, "train", true);
