@@ -17,8 +17,13 @@ function(dd_add_test_suite name)
     DD_FIXTURE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/reference/fixtures"
     DD_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     DD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  catch_discover_tests(test_${name} TEST_SPEC "~[slow]" TEST_PREFIX "${name}." PROPERTIES LABELS "${name}")
-  catch_discover_tests(test_${name} TEST_SPEC "[slow]" TEST_PREFIX "${name}.slow." PROPERTIES LABELS "slow")
+  # "--warn NoTests": a ctest entry whose name no longer matches its test case fails instead of
+  # passing with nothing run. (Test names must not hold '[' or ']': CMake's lists would merge the
+  # entries that follow such a name into one that matches nothing, and a ';' splits one in two.)
+  catch_discover_tests(test_${name} TEST_SPEC "~[slow]" TEST_PREFIX "${name}." EXTRA_ARGS --warn NoTests
+    PROPERTIES LABELS "${name}")
+  catch_discover_tests(test_${name} TEST_SPEC "[slow]" TEST_PREFIX "${name}.slow." EXTRA_ARGS --warn NoTests
+    PROPERTIES LABELS "slow")
 endfunction()
 
 dd_add_test_suite(core dd_core)
@@ -27,3 +32,9 @@ dd_add_test_suite(nn dd_nn)
 dd_add_test_suite(synth dd_synth)
 dd_add_test_suite(data dd_data dd_synth)
 dd_add_test_suite(dynamicdepth dd_dynamicdepth dd_synth)
+
+# The equation table of docs/ names existing tests (tests/check_equations_table.cmake).
+add_test(NAME docs.equation_table_names_existing_tests
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P
+    ${CMAKE_CURRENT_SOURCE_DIR}/check_equations_table.cmake)
+set_tests_properties(docs.equation_table_names_existing_tests PROPERTIES LABELS docs)

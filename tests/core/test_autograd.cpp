@@ -15,7 +15,7 @@ TEST_CASE("gradients that meet at one input are summed", "[autograd]") {
   CHECK(x.grad().item() == Approx(7.f));
 }
 
-TEST_CASE("backward twice accumulates; zero_grad clears", "[autograd]") {
+TEST_CASE("backward twice accumulates, zero_grad clears", "[autograd]") {
   Tensor x = Tensor::full({2}, 1.5f).set_requires_grad();
   sum(mul(x, 2.f)).backward();
   sum(mul(x, 2.f)).backward();

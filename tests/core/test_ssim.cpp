@@ -135,7 +135,7 @@ TEST_CASE("ssim kernel backward leaves dy alone when only dx is asked for", "[ss
   CHECK(dx1 == dx2);  // same arithmetic, bit for bit
 }
 
-TEST_CASE("ssim of an image with itself is 0; of two constants, the closed form", "[ssim]") {
+TEST_CASE("ssim of an image with itself is 0, of two constants the closed form", "[ssim]") {
   std::mt19937 rng(4);
   const int64_t P = 3, H = 5, W = 7, n = P * H * W;
   const auto x = rand_vec(n, rng, 0.f, 1.f);

@@ -33,7 +33,7 @@ TEST_CASE("views share storage and index like PyTorch", "[tensor]") {
   CHECK(t.reshape({-1, 4}).shape() == Shape{6, 4});
 }
 
-TEST_CASE("reshape of a non-contiguous tensor copies; view refuses", "[tensor]") {
+TEST_CASE("reshape of a non-contiguous tensor copies, view refuses", "[tensor]") {
   Tensor p = Tensor::arange(6).reshape({2, 3}).transpose(0, 1);  // [3, 2]
   Tensor r = p.reshape({6});
   CHECK(r.to_vector() == std::vector<float>{0, 3, 1, 4, 2, 5});

@@ -12,7 +12,7 @@ TEST_CASE("configs/default.json holds exactly the built-in defaults", "[config]"
   CHECK(config_to_json(from_file) == config_to_json(Config{}));
 }
 
-TEST_CASE("a config file overrides a subset; --set overrides one key", "[config]") {
+TEST_CASE("a config file overrides a subset, --set overrides one key", "[config]") {
   Config c = config_from_json(R"({"batch_size": 2, "domd": false, "lr": 2e-4})", "my.json");
   CHECK(c.batch_size == 2);
   CHECK(!c.domd);

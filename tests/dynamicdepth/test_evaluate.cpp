@@ -78,7 +78,7 @@ TEST_CASE("evaluate: two pixels by hand", "[evaluate]") {
   CHECK(c.rmse == Approx(0.8));
 }
 
-TEST_CASE("evaluate: GT outside (1e-3, 80] is ignored, 80 itself counts", "[evaluate]") {
+TEST_CASE("evaluate: GT at or below 1e-3 or above 80 is ignored, 80 itself counts", "[evaluate]") {
   // The two pixels of the hand case plus four that must not count: no measurement (0), exactly
   // min_depth (1e-3, the interval is open there), 80.5 and 1000 m. Same numbers as by hand.
   const Tensor gt = map_of({2, 4, 0, 1e-3f, 80.5f, 1000}, 2, 3);
@@ -102,7 +102,7 @@ TEST_CASE("evaluate: GT outside (1e-3, 80] is ignored, 80 itself counts", "[eval
   CHECK(g.all.abs_rel == Approx(0.3));
 }
 
-TEST_CASE("evaluate: the scaled prediction is clamped to [1e-3, 80]", "[evaluate]") {
+TEST_CASE("evaluate: the scaled prediction is clamped to 1e-3 .. 80", "[evaluate]") {
   // gt = {10, 10, 10}, pred = {1, 1, 100}: ratio 10 / 1 = 10, scaled {10, 10, 1000} -> clamped to
   // 80: abs_rel = (70 / 10) / 3 = 7 / 3.
   const ddd::ImageEval e =

@@ -87,7 +87,7 @@ TEST_CASE("warped sources: identity and a one-pixel shift, image and occlusion a
   for (float x : full.to_vector()) CHECK(x == Approx(0.1998002).epsilon(1e-5));
 }
 
-TEST_CASE("Eq. 9: M_a makes a new image per source; the target is untouched", "[losses]") {
+TEST_CASE("Eq. 9: M_a makes a new image per source, the target is untouched", "[losses]") {
   // Pixel (1, 1) is occluded for t-1, pixel (2, 3) for t+1. Ours: M_a(I_t, O_prev) is black only at
   // (1, 1), M_a(I_t, O_next) only at (2, 3), and I_t keeps its values. The authors' code zeroes the
   // target in place, so the target it compares with t+1 is black at BOTH pixels, and the SSIM

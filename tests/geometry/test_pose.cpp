@@ -42,7 +42,7 @@ TEST_CASE("pose: 90 degrees about y maps x to -z and z to x", "[geometry]") {
   CHECK(max_abs(geo::pose_vec_to_mat(geo::PoseVec(0, M_PI / 2, 0, 0, 0, 0)) - expected) < 1e-6);
 }
 
-TEST_CASE("pose: T = [R | t], rotate then translate", "[geometry]") {
+TEST_CASE("pose: T = (R | t), rotate then translate", "[geometry]") {
   // Translation (1, 2, 3) with no rotation: T X = X + t.
   const Tensor T = geo::pose_vec_to_mat(Tensor::from_vector({0, 0, 0, 1, 2, 3}, {1, 6}));
   Eigen::Matrix4d expected = Eigen::Matrix4d::Identity();

@@ -1,0 +1,25 @@
+# docs/EQUATIONS.md names, in double quotes, the test case that checks each equation. This script
+# fails when a quoted name is not the exact name of a TEST_CASE under tests/, so that renaming a
+# test cannot leave the table pointing at nothing. Run: cmake -DSOURCE_DIR=<repo> -P <this file>.
+file(READ "${SOURCE_DIR}/docs/EQUATIONS.md" table)
+string(REGEX MATCHALL "\"[^\"]+\"" quoted "${table}")
+file(GLOB_RECURSE sources "${SOURCE_DIR}/tests/*.cpp")
+set(all "")
+foreach(f IN LISTS sources)
+  file(READ "${f}" text)
+  string(APPEND all "${text}")
+endforeach()
+# Multi-line TEST_CASE( "name" ...) forms: join the lines so that a name is found either way.
+string(REGEX REPLACE "TEST_CASE\\([ \n]*" "TEST_CASE(" all "${all}")
+set(missing 0)
+foreach(q IN LISTS quoted)
+  string(FIND "${all}" "TEST_CASE(${q}" at)
+  if(at EQUAL -1)
+    message(SEND_ERROR "docs/EQUATIONS.md names test ${q}, which no TEST_CASE under tests/ has")
+    math(EXPR missing "${missing} + 1")
+  endif()
+endforeach()
+list(LENGTH quoted n)
+if(missing EQUAL 0)
+  message(STATUS "docs/EQUATIONS.md: all ${n} quoted test names exist")
+endif()
