@@ -279,8 +279,11 @@ TrainSummary Trainer::run() {
         std::ofstream(config_.out_dir + "/log.jsonl", std::ios::app) << j.dump() << "\n";
       }
       if (bar) {
-        // The total and each net's photometric term (every term is in log.jsonl).
-        std::string suffix = "loss " + fixed(r.total.item(), 4);
+        // Samples/s, the total and each net's photometric term (every term is in log.jsonl).
+        const double secs =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        std::string suffix = fixed(double(steps_this_run * config_.batch_size) / secs, 1) +
+                             " samples/s  loss " + fixed(r.total.item(), 4);
         for (const auto& [name, t] : r.terms)
           if (name.find("reprojection") != std::string::npos)
             suffix += " " + name.substr(0, name.find('/')) + " " + fixed(t.item(), 4);

@@ -31,6 +31,9 @@ void ensure_passive_wait_policy(char** argv) {
 
 int main(int argc, char** argv) {
   ensure_passive_wait_policy(argv);
+  // Line by line even into a file or a pipe, so that a log shows each stage as it starts, in
+  // order with the progress lines on stderr.
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
   CLI::App app{"ddepth: DynamicDepth (ECCV 2022) on a CPU engine of its own"};
   app.require_subcommand(1);
   std::map<CLI::App*, dd::tools::Command> commands;
