@@ -2,12 +2,14 @@
 // with exactly the weights of one that never stopped, and a NaN stops the step by name.
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
+#include "data/data_test_util.h"
 #include "dynamicdepth/data/loader.h"
 #include "dynamicdepth/synth/synth.h"
 #include "dynamicdepth/trainer.h"
@@ -119,6 +121,63 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
     for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
   }
   CHECK(differing == 0);
+}
+
+TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
+  // One snippet per split, frames 18..20 at Cityscapes' own 2048x1024 (the loader insists on it),
+  // the camera file for frame 19 only, as Cityscapes ships them; no masks, so no DOMD.
+  dd_test::TempDir root;
+  for (const char* split : {"train", "val"}) {
+    for (int k = 18; k <= 20; ++k) {
+      char name[96];
+      std::snprintf(name, sizeof name, "aachen_000000_%06d_leftImg8bit.png", k);
+      dd_test::write_png(root.path() / "leftImg8bit_sequence" / split / "aachen" / name,
+                         dd_test::pattern_bgr(2048, 1024, k));
+    }
+    dd_test::write_text(
+        root.path() / "camera" / split / "aachen" / "aachen_000000_000019_camera.json",
+        R"({"extrinsic": {"baseline": 0.209313}, )"
+        R"("intrinsic": {"fx": 2262.52, "fy": 2265.30, "u0": 1096.98, "v0": 513.137}})");
+  }
+  // Validation (offsets -1, 0: targets 19 and 20) reads ground truth: a constant disparity of
+  // 20 px (Cityscapes stores 256 d + 1).
+  for (int k = 19; k <= 20; ++k) {
+    char name[96];
+    std::snprintf(name, sizeof name, "aachen_000000_%06d_disparity.png", k);
+    dd_test::write_png(root.path() / "disparity/val/aachen" / name,
+                       cv::Mat(1024, 2048, CV_16UC1, cv::Scalar(256 * 20 + 1)));
+  }
+  Config c = tiny_config((root.path() / "out").string());
+  c.dataset = "cityscapes";
+  c.data_path = root.str();
+  c.width = 128;
+  c.height = 64;
+  c.max_steps = 2;
+  c.val_every = 2;  // and validate once, on the val snippet
+  c.val_samples = 1;
+  Trainer trainer(c, TrainOptions{"", 0, true, {}});
+  const TrainSummary s = trainer.run();
+  CHECK(s.steps == 2);
+  // Every logged term of both steps is finite (check_finite would have thrown otherwise) and the
+  // photometric terms are those of real images: strictly between 0 and 1.
+  std::ifstream log(c.out_dir + "/log.jsonl");
+  int lines = 0;
+  for (std::string line; std::getline(log, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("val")) {
+      CHECK(j["val"]["abs_rel"].get<double>() >= 0);
+      continue;
+    }
+    ++lines;
+    const double prior = j["loss"]["prior/reprojection"].get<double>();
+    const double multi = j["loss"]["multi/reprojection"].get<double>();
+    CHECK(prior > 0);
+    CHECK(prior < 1);
+    CHECK(multi > 0);
+    CHECK(multi < 1);
+  }
+  CHECK(lines == 2);
+  CHECK(fs::exists(c.out_dir + "/checkpoint.safetensors"));
 }
 
 TEST_CASE("a NaN in the inputs stops the step with the term named", "[trainer]") {
