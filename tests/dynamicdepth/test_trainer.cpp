@@ -1,5 +1,6 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
-// with exactly the weights of one that never stopped, and a NaN stops the step by name.
+// with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
+// stops the step by name; and two steps on Cityscapes' layout.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdio>
@@ -161,11 +162,15 @@ TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
   // Every logged term of both steps is finite (check_finite would have thrown otherwise) and the
   // photometric terms are those of real images: strictly between 0 and 1.
   std::ifstream log(c.out_dir + "/log.jsonl");
-  int lines = 0;
+  int lines = 0, validations = 0;
   for (std::string line; std::getline(log, line);) {
     const auto j = nlohmann::json::parse(line);
     if (j.contains("val")) {
-      CHECK(j["val"]["abs_rel"].get<double>() >= 0);
+      // Against a constant true depth any median-scaled prediction is finite and below 10.
+      const double abs_rel = j["val"]["abs_rel"].get<double>();
+      CHECK(abs_rel >= 0);
+      CHECK(abs_rel < 10);
+      ++validations;
       continue;
     }
     ++lines;
@@ -177,6 +182,7 @@ TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
     CHECK(multi < 1);
   }
   CHECK(lines == 2);
+  CHECK(validations == 1);
   CHECK(fs::exists(c.out_dir + "/checkpoint.safetensors"));
 }
 
