@@ -397,8 +397,9 @@ TEST_CASE("sweep_positions equals geometry::project at every hypothesis", "[cost
   CHECK(worst < 1e-4);  // float32 geometry ops against double: well below a pixel
 }
 
-TEST_CASE("cost volume: missing outside columns 2..w-2 and rows 2..h-2, confidence = every bin inside",
-          "[cost_volume]") {
+TEST_CASE(
+    "cost volume: missing outside columns 2..w-2 and rows 2..h-2, confidence = every bin inside",
+    "[cost_volume]") {
   // A sideways camera motion: far hypotheses barely move, near ones move by up to 9 px, so pixels
   // near the right edge lose some bins and pixels in the middle keep all.
   const int64_t h = 9, w = 20, P = 8;

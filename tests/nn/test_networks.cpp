@@ -34,7 +34,8 @@ TEST_CASE("encoder and depth decoder give Monodepth2's shapes", "[networks]") {
       Catch::Contains("input must be [B, 3, H, W] for 1 frame(s), got [1, 6, 64, 64]"));
 }
 
-TEST_CASE("pose network: B x 6 outputs at 0.01 scale, gradients reach every parameter", "[networks]") {
+TEST_CASE("pose network: B x 6 outputs at 0.01 scale, gradients reach every parameter",
+          "[networks]") {
   Generator gen(6);
   ResNet18Encoder enc(2, gen);
   PoseDecoder dec(gen);
