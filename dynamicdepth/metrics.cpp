@@ -151,6 +151,18 @@ data::CropBox eval_crop_box(const EvalOptions& o, int64_t height, int64_t width)
   throw_error("evaluate: unknown crop kind");
 }
 
+Tensor mask_at_size(const Tensor& mask, int64_t height, int64_t width) {
+  const Plane m = plane_of(mask, "dynamic mask");
+  if (m.h == height && m.w == width) return m.t.reshape({1, height, width});
+  cv::Mat src(int(m.h), int(m.w), CV_32F, const_cast<float*>(m.data()));
+  cv::Mat s;
+  cv::resize(src, s, cv::Size(int(width), int(height)), 0, 0, cv::INTER_NEAREST_EXACT);
+  Tensor out = Tensor::empty({1, height, width});
+  for (int64_t y = 0; y < height; ++y)
+    std::copy_n(s.ptr<float>(int(y)), width, out.data() + y * width);
+  return out;
+}
+
 AlignedPrediction align_prediction(const Tensor& pred_depth, const Tensor& gt_depth,
                                    const EvalOptions& o) {
   DD_CHECK(o.min_depth > 0 && o.max_depth > o.min_depth,
@@ -235,24 +247,14 @@ ImageEval evaluate_image(const Tensor& pred_depth, const Tensor& gt_depth,
   e.all = compute_errors(g, p);
 
   if (dynamic_mask.defined()) {
-    const Plane m = plane_of(dynamic_mask, "dynamic mask");
-    cv::Mat src(int(m.h), int(m.w), CV_32F, const_cast<float*>(m.data()));
-    cv::Mat s;
-    if (m.h == gt.h && m.w == gt.w) {
-      s = src;
-    } else {
-      cv::resize(src, s, cv::Size(int(gt.w), int(gt.h)), 0, 0, cv::INTER_NEAREST_EXACT);
-    }
+    const Tensor s = mask_at_size(dynamic_mask, gt.h, gt.w);
+    const float* sd = s.data();
     g.clear();
     p.clear();
-    for (int64_t y = 0; y < gt.h; ++y) {
-      const float* srow = s.ptr<float>(int(y));
-      for (int64_t x = 0; x < gt.w; ++x) {
-        const int64_t i = y * gt.w + x;
-        if (valid[i] > 0 && srow[x] > 0.5f) {
-          g.push_back(gt.data()[i]);
-          p.push_back(pred[i]);
-        }
+    for (int64_t i = 0; i < n; ++i) {
+      if (valid[i] > 0 && sd[i] > 0.5f) {
+        g.push_back(gt.data()[i]);
+        p.push_back(pred[i]);
       }
     }
     e.n_dynamic = int64_t(g.size());

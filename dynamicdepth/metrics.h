@@ -92,6 +92,11 @@ struct AlignedPrediction {
 AlignedPrediction align_prediction(const Tensor& pred_depth, const Tensor& gt_depth,
                                    const EvalOptions& options);
 
+// A 0/1 mask (S_t) [1, h, w] (or [h, w], [1, 1, h, w]) brought to [1, height, width] by
+// cv::INTER_NEAREST_EXACT, so that pixel centres line up as in the bilinear resize of the
+// prediction; at that size already, the mask itself.
+Tensor mask_at_size(const Tensor& mask, int64_t height, int64_t width);
+
 // One image's evaluation.
 struct ImageEval {
   DepthMetrics all;

@@ -2,9 +2,11 @@
 // the layout of the paper's Tables 1 and 2 and written as JSON and markdown.
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
+#include <functional>
 #include <memory>
 
+#include "core/file_io.h"
+#include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/report.h"
@@ -18,6 +20,7 @@ Command add_eval(CLI::App& app) {
     std::string checkpoint, out = "outputs/eval", split = "test", protocol = "auto";
     std::vector<std::string> set;
     int64_t max_samples = 1000000;
+    bool breakdown = false;
   };
   auto a = std::make_shared<Args>();
   app.add_option("--checkpoint", a->checkpoint, "a training checkpoint (its config is used)")
@@ -28,6 +31,8 @@ Command add_eval(CLI::App& app) {
                  "crop and depth cap: auto (by data set), kitti (Garg crop), cityscapes, none")
       ->capture_default_str();
   app.add_option("--max-samples", a->max_samples, "evaluate at most this many samples");
+  app.add_flag("--breakdown", a->breakdown,
+               "also Abs Rel by true-depth range and static / dynamic pixels (breakdown.json)");
   app.add_option("--out", a->out, "folder for metrics.json and tables.md")->capture_default_str();
   return [a]() {
     dynamicdepth::Config config = dynamicdepth::checkpoint_config(a->checkpoint);
@@ -38,14 +43,37 @@ Command add_eval(CLI::App& app) {
     const auto dataset = dynamicdepth::open_dataset(config, a->split, false);
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
-    const dynamicdepth::ModelEvaluation e =
-        dynamicdepth::evaluate_model(model, *dataset, eo, a->max_samples, config.batch_size, true);
+    // Optional: where the error is (breakdown.h), from the same predictions as the tables.
+    dynamicdepth::ErrorBreakdown final_breakdown(eo), prior_breakdown(eo);
+    std::function<void(const data::Batch&, const dynamicdepth::Prediction&)> on_batch;
+    if (a->breakdown) {
+      on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
+        final_breakdown.add_batch(batch, p.depth);
+        prior_breakdown.add_batch(batch, p.depth_prior);
+      };
+    }
+    const dynamicdepth::ModelEvaluation e = dynamicdepth::evaluate_model(
+        model, *dataset, eo, a->max_samples, config.batch_size, true, on_batch);
     const auto rows = dynamicdepth::standard_rows(e.final_depth, e.prior, e.baseline);
-    std::printf("%s", dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Text).c_str());
+    std::string text = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Text);
+    std::string markdown = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
     std::filesystem::create_directories(a->out);
+    if (a->breakdown) {
+      const auto fr = final_breakdown.rows(), pr = prior_breakdown.rows();
+      const char* title_final = "Where the error is, D_t (pixels pooled over images):";
+      const char* title_prior = "Where the error is, D^pr (pixels pooled over images):";
+      for (const auto fmt :
+           {dynamicdepth::TableFormat::Text, dynamicdepth::TableFormat::Markdown}) {
+        (fmt == dynamicdepth::TableFormat::Text ? text : markdown) +=
+            "\n" + dynamicdepth::format_breakdown(title_final, fr, fmt) + "\n" +
+            dynamicdepth::format_breakdown(title_prior, pr, fmt);
+      }
+      write_file_atomic(a->out + "/breakdown.json",
+                        dynamicdepth::breakdown_json({{"final", fr}, {"prior", pr}}));
+    }
+    std::printf("%s", text.c_str());
     dynamicdepth::write_report_json(a->out + "/metrics.json", rows);
-    std::ofstream(a->out + "/tables.md")
-        << dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
+    write_file_atomic(a->out + "/tables.md", markdown);
     std::printf("%lld samples in %.1f s; results in %s/metrics.json and tables.md\n",
                 static_cast<long long>(e.samples), e.seconds, a->out.c_str());
     return 0;

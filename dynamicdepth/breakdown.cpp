@@ -1,0 +1,146 @@
+#include "dynamicdepth/breakdown.h"
+
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "dynamicdepth/data/sample.h"
+
+namespace dd::dynamicdepth {
+
+namespace {
+
+std::string range_name(double lo, double hi) {
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%g-%g m", lo, hi);
+  return buf;
+}
+
+std::string fixed4(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4f", v);
+  return buf;
+}
+
+}  // namespace
+
+ErrorBreakdown::ErrorBreakdown(EvalOptions options, std::vector<double> depth_edges)
+    : options_(options), edges_(std::move(depth_edges)) {
+  DD_CHECK(edges_.size() >= 2, "ErrorBreakdown: need at least two depth edges, got ",
+           edges_.size());
+  for (size_t k = 1; k < edges_.size(); ++k)
+    DD_CHECK(edges_[k] > edges_[k - 1], "ErrorBreakdown: depth edges must increase, got ",
+             edges_[k - 1], " then ", edges_[k]);
+  ranges_.resize(edges_.size() - 1);
+}
+
+void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
+                         const Tensor& dynamic_mask) {
+  const AlignedPrediction a = align_prediction(pred_depth, gt_depth, options_);
+  const Tensor gt = gt_depth.contiguous();
+  const int64_t H = a.depth.size(1), W = a.depth.size(2);
+  const Tensor mask = dynamic_mask.defined() ? mask_at_size(dynamic_mask, H, W) : Tensor();
+  any_mask_ = any_mask_ || mask.defined();
+  const float* pred = a.depth.data();
+  const float* valid = a.valid.data();
+  const float* g = gt.data();
+  for (int64_t i = 0; i < H * W; ++i) {
+    if (valid[i] == 0.f) continue;
+    const double e = std::abs(double(pred[i]) - g[i]) / g[i];
+    const double l = std::log(double(pred[i]) / g[i]);
+    auto add_to = [&](Sum& s) {
+      ++s.n;
+      s.abs_rel += e;
+      s.log_ratio += l;
+    };
+    add_to(all_);
+    // Ranges are (lo, hi]; GT beyond the last edge (possible with a larger max_depth) is counted
+    // in "all" only.
+    for (size_t k = 0; k < ranges_.size(); ++k) {
+      if (g[i] > edges_[k] && g[i] <= edges_[k + 1]) {
+        add_to(ranges_[k]);
+        break;
+      }
+    }
+    if (mask.defined()) add_to(mask.data()[i] > 0.5f ? dynamic_ : static_);
+  }
+}
+
+void ErrorBreakdown::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
+  DD_CHECK(pred_depth.dim() == 4 && pred_depth.size(0) == batch.size && pred_depth.size(1) == 1,
+           "ErrorBreakdown: batch prediction must be [B, 1, h, w] with B = ", batch.size, ", got ",
+           pred_depth.shape_str());
+  for (int64_t b = 0; b < batch.size; ++b) {
+    if (batch.has_depth.at({b}) < 0.5f) continue;
+    Tensor mask;
+    if (batch.has_masks.defined() && batch.has_masks.at({b}) > 0.5f)
+      mask = batch.masks.select(0, b).select(0, batch.target);  // [1, H, W]
+    add(pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
+  }
+}
+
+std::vector<BreakdownRow> ErrorBreakdown::rows() const {
+  std::vector<BreakdownRow> out;
+  auto row = [&](const std::string& name, const Sum& s) {
+    BreakdownRow r;
+    r.name = name;
+    r.pixels = s.n;
+    if (s.n > 0) {
+      r.share = double(s.n) / double(all_.n);
+      r.abs_rel = s.abs_rel / double(s.n);
+      r.log_ratio = s.log_ratio / double(s.n);
+      r.contribution = r.share * r.abs_rel;
+    }
+    out.push_back(r);
+  };
+  row("all", all_);
+  for (size_t k = 0; k < ranges_.size(); ++k) row(range_name(edges_[k], edges_[k + 1]), ranges_[k]);
+  if (any_mask_) {
+    row("static", static_);
+    row("dynamic", dynamic_);
+  }
+  return out;
+}
+
+std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
+                             TableFormat format) {
+  std::string out = title + "\n";
+  const bool md = format == TableFormat::Markdown;
+  out += md ? "\n| pixels | share | Abs Rel | contribution | mean ln(pred/gt) | count |\n"
+              "|---|---:|---:|---:|---:|---:|\n"
+            : "pixels    |  share | Abs Rel | contrib | ln(pred/gt) |    count\n"
+              "------------------------------------------------------------------\n";
+  for (const BreakdownRow& r : rows) {
+    char line[160];
+    if (md) {
+      std::snprintf(line, sizeof line, "| %s | %s | %s | %s | %+.4f | %lld |\n", r.name.c_str(),
+                    fixed4(r.share).c_str(), fixed4(r.abs_rel).c_str(),
+                    fixed4(r.contribution).c_str(), r.log_ratio, static_cast<long long>(r.pixels));
+    } else {
+      std::snprintf(line, sizeof line, "%-9s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
+                    r.name.c_str(), r.share, r.abs_rel, r.contribution, r.log_ratio,
+                    static_cast<long long>(r.pixels));
+    }
+    out += line;
+  }
+  return out;
+}
+
+std::string breakdown_json(const std::vector<NamedBreakdown>& sets) {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [key, rows] : sets) {
+    DD_CHECK(!key.empty() && !j.contains(key), "breakdown_json: keys must be unique and non-empty");
+    nlohmann::json& set = j[key] = nlohmann::json::object();
+    for (const BreakdownRow& r : rows) {
+      set[r.name] = {{"pixels", r.pixels},
+                     {"share", r.share},
+                     {"abs_rel", r.abs_rel},
+                     {"log_ratio", r.log_ratio},
+                     {"contribution", r.contribution}};
+    }
+  }
+  return j.dump(2) + "\n";
+}
+
+}  // namespace dd::dynamicdepth

@@ -1,0 +1,68 @@
+// Where a model's depth error is: Abs Rel by true-depth range and by static / dynamic pixels.
+//
+// The paper's tables average each metric per image; that says how good a model is but not which
+// pixels make it so. Here every valid pixel of every image is pooled after the same alignment as
+// the tables (align_prediction: disparity resize, median scaling per image, clamp). Each row gives
+//   share      = its pixels / all valid pixels
+//   abs_rel    = mean over its pixels of |pred - gt| / gt
+//   log_ratio  = mean over its pixels of ln(pred / gt): < 0 too near, > 0 too far
+//   contribution = share * abs_rel
+// so that the contributions of a partition (the depth ranges; static + dynamic) add up to the
+// pooled Abs Rel of all pixels (the "all" row), which differs from the tables' per-image mean.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dynamicdepth/metrics.h"
+#include "dynamicdepth/report.h"
+
+namespace dd::dynamicdepth {
+
+struct BreakdownRow {
+  std::string name;  // "all", "0-5 m", ..., "static", "dynamic"
+  int64_t pixels = 0;
+  double share = 0, abs_rel = 0, log_ratio = 0, contribution = 0;
+};
+
+class ErrorBreakdown {
+ public:
+  // depth_edges: increasing range bounds in metres; a pixel with edges[k] < gt <= edges[k+1] is in
+  // range k. The defaults cover the evaluation's (1e-3, 80] m.
+  explicit ErrorBreakdown(EvalOptions options = {},
+                          std::vector<double> depth_edges = {0, 5, 10, 20, 40, 80});
+
+  // One image: pred_depth [1, h, w] > 0, gt_depth [1, H, W] (0 = none), dynamic_mask S_t at any
+  // size or undefined (then its pixels count as neither static nor dynamic).
+  void add(const Tensor& pred_depth, const Tensor& gt_depth, const Tensor& dynamic_mask = {});
+  // Every sample of a batch with depth, as Evaluator::add_batch. pred_depth [B, 1, h, w].
+  void add_batch(const data::Batch& batch, const Tensor& pred_depth);
+
+  // "all", then one row per depth range, then "static" and "dynamic" (when any image had a mask).
+  std::vector<BreakdownRow> rows() const;
+
+ private:
+  struct Sum {
+    int64_t n = 0;
+    double abs_rel = 0, log_ratio = 0;
+  };
+  EvalOptions options_;
+  std::vector<double> edges_;
+  Sum all_, static_, dynamic_;
+  std::vector<Sum> ranges_;
+  bool any_mask_ = false;
+};
+
+// A table with one row per BreakdownRow (four decimals), headed by `title`.
+std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
+                             TableFormat format);
+// Named sets of rows (e.g. "final" and "prior") as JSON text (indented by 2):
+//   {"final": {"all": {"pixels": .., "share": .., "abs_rel": .., "log_ratio": .., "contribution":
+//   ..},
+//              "0-5 m": {...}, ...}, "prior": {...}}
+using NamedBreakdown = std::pair<std::string, std::vector<BreakdownRow>>;
+std::string breakdown_json(const std::vector<NamedBreakdown>& sets);
+
+}  // namespace dd::dynamicdepth

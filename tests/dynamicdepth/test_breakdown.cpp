@@ -1,0 +1,124 @@
+// Tests of dynamicdepth/breakdown.h: the rows of a 1x4 image worked out by hand (no median scaling,
+// so each pixel's error is read off directly), a mask at another size, pooling over two images,
+// invalid ground truth, and the JSON.
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <vector>
+
+#include "dynamicdepth/breakdown.h"
+
+using dd::Tensor;
+namespace ddd = dd::dynamicdepth;
+
+namespace {
+
+Tensor row_of(const std::vector<float>& v) {
+  return Tensor::from_vector(v, {1, 1, int64_t(v.size())});
+}
+
+ddd::EvalOptions no_scaling() {
+  ddd::EvalOptions o;
+  o.median_scaling = false;
+  return o;
+}
+
+const ddd::BreakdownRow& find(const std::vector<ddd::BreakdownRow>& rows, const std::string& n) {
+  for (const auto& r : rows)
+    if (r.name == n) return r;
+  FAIL("no row " << n);
+  return rows.front();
+}
+
+}  // namespace
+
+TEST_CASE("breakdown: a 1x4 image by hand", "[breakdown]") {
+  // GT 4, 8, 30, 60 m; prediction 4, 12, 15, 60: per-pixel Abs Rel 0, 0.5, 0.5, 0, and
+  // ln(pred / gt) 0, ln 1.5, ln 0.5, 0. S_t marks the middle two pixels.
+  ddd::ErrorBreakdown b(no_scaling());
+  b.add(row_of({4, 12, 15, 60}), row_of({4, 8, 30, 60}), row_of({0, 1, 1, 0}));
+  const auto rows = b.rows();
+  REQUIRE(rows.size() == 8);  // all, five depth ranges, static, dynamic
+  CHECK(rows[0].name == "all");
+  CHECK(rows[1].name == "0-5 m");
+  CHECK(rows[5].name == "40-80 m");
+
+  const auto& all = find(rows, "all");
+  CHECK(all.pixels == 4);
+  CHECK(all.share == Approx(1.0));
+  CHECK(all.abs_rel == Approx(0.25));  // (0 + 0.5 + 0.5 + 0) / 4
+  CHECK(all.contribution == Approx(0.25));
+
+  // One pixel per range except 10-20 m, which is empty (zeros, not NaN).
+  CHECK(find(rows, "0-5 m").abs_rel == Approx(0.0));
+  CHECK(find(rows, "5-10 m").abs_rel == Approx(0.5));
+  CHECK(find(rows, "5-10 m").log_ratio == Approx(std::log(1.5)));
+  CHECK(find(rows, "10-20 m").pixels == 0);
+  CHECK(find(rows, "10-20 m").abs_rel == 0.0);
+  CHECK(find(rows, "20-40 m").log_ratio == Approx(std::log(0.5)));
+  CHECK(find(rows, "20-40 m").contribution == Approx(0.125));  // share 1/4 x 0.5
+
+  const auto& dyn = find(rows, "dynamic");
+  CHECK(dyn.pixels == 2);
+  CHECK(dyn.share == Approx(0.5));
+  CHECK(dyn.abs_rel == Approx(0.5));
+  CHECK(dyn.log_ratio == Approx((std::log(1.5) + std::log(0.5)) / 2));  // -0.1438: too near
+  CHECK(find(rows, "static").abs_rel == Approx(0.0));
+
+  // The contributions of a partition add up to the pooled Abs Rel.
+  double ranges = 0;
+  for (size_t k = 1; k <= 5; ++k) ranges += rows[k].contribution;
+  CHECK(ranges == Approx(all.abs_rel));
+  CHECK(find(rows, "static").contribution + dyn.contribution == Approx(all.abs_rel));
+}
+
+TEST_CASE("breakdown: pixels are pooled over images, invalid GT and masks at another size",
+          "[breakdown]") {
+  ddd::ErrorBreakdown b(no_scaling());
+  // Image 1: GT 0 (no depth) in the last pixel; the mask [1, 1, 2] is resized to 1x4 by nearest
+  // (pixels 0-1 take its first value, 2-3 its second): dynamic = pixels 0 and 1.
+  b.add(row_of({5, 10, 20, 1}), row_of({4, 8, 20, 0}), row_of({1, 0}));
+  // Image 2, no mask: counts in "all" and the ranges, in neither static nor dynamic.
+  b.add(row_of({8}), row_of({8}));
+  const auto rows = b.rows();
+  const auto& all = find(rows, "all");
+  CHECK(all.pixels == 4);                             // 3 valid + 1
+  CHECK(all.abs_rel == Approx((0.25 + 0.25) / 4.0));  // 5 vs 4 and 10 vs 8; the others exact
+  CHECK(find(rows, "dynamic").pixels == 2);
+  CHECK(find(rows, "dynamic").abs_rel == Approx(0.25));
+  CHECK(find(rows, "static").pixels == 1);  // the 20 m pixel of image 1
+  CHECK(find(rows, "5-10 m").pixels == 2);  // 8 m in both images
+  CHECK(find(rows, "5-10 m").abs_rel == Approx(0.125));
+}
+
+TEST_CASE("breakdown: without any mask there are no static / dynamic rows", "[breakdown]") {
+  ddd::ErrorBreakdown b(no_scaling(), {0, 10, 80});
+  b.add(row_of({2, 30}), row_of({4, 20}));
+  const auto rows = b.rows();
+  REQUIRE(rows.size() == 3);
+  CHECK(rows[1].name == "0-10 m");
+  CHECK(rows[1].abs_rel == Approx(0.5));
+  CHECK(rows[1].log_ratio == Approx(std::log(0.5)));
+  CHECK(rows[2].abs_rel == Approx(0.5));
+}
+
+TEST_CASE("breakdown: depth edges must increase", "[breakdown]") {
+  CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {0, 10, 10}),
+                    Catch::Contains("must increase"));
+  CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {5}), Catch::Contains("two"));
+}
+
+TEST_CASE("breakdown: JSON and tables carry every row", "[breakdown]") {
+  ddd::ErrorBreakdown b(no_scaling());
+  b.add(row_of({4, 12, 15, 60}), row_of({4, 8, 30, 60}), row_of({0, 1, 1, 0}));
+  const auto rows = b.rows();
+  const auto j = nlohmann::json::parse(ddd::breakdown_json({{"final", rows}, {"prior", rows}}));
+  CHECK(j["final"]["all"]["abs_rel"].get<double>() == Approx(0.25));
+  CHECK(j["prior"]["dynamic"]["pixels"].get<int>() == 2);
+  CHECK(j["final"]["20-40 m"]["contribution"].get<double>() == Approx(0.125));
+  CHECK_THROWS(ddd::breakdown_json({{"final", rows}, {"final", rows}}));
+  const std::string text = ddd::format_breakdown("t", rows, ddd::TableFormat::Text);
+  const std::string md = ddd::format_breakdown("t", rows, ddd::TableFormat::Markdown);
+  CHECK_THAT(text, Catch::Contains("20-40 m") && Catch::Contains("0.1250"));
+  CHECK_THAT(md, Catch::Contains("| dynamic | 0.5000 | 0.5000 | 0.2500 | -0.1438 | 2 |"));
+}
