@@ -1,5 +1,6 @@
 #include "dynamicdepth/config.h"
 
+#include <algorithm>
 #include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -60,6 +61,7 @@ const std::map<std::string, Field>& schema() {
       {"min_depth_bin", field(&Config::min_depth_bin)},
       {"max_depth_bin", field(&Config::max_depth_bin)},
       {"initial_depth", field(&Config::initial_depth)},
+      {"bins_momentum", field(&Config::bins_momentum)},
       {"pretrained", field(&Config::pretrained)},
       {"init_from", field(&Config::init_from)},
       {"domd", field(&Config::domd)},
@@ -146,6 +148,26 @@ std::string config_to_json(const Config& c) {
   return j.dump(2);
 }
 
+Config resume_config(const Config& stored, const Config& requested, const std::string& checkpoint) {
+  // Keys that change neither the steps already taken nor how later ones are computed: the length
+  // of the schedule and the cadence of logs, validation and checkpoints (and the loader threads:
+  // each sample's augmentation is seeded by its epoch and index, not by the thread that loads it).
+  static const std::vector<std::string> kMayChange = {
+      "max_steps",   "epochs",           "log_every",  "val_every",
+      "val_samples", "checkpoint_every", "num_workers"};
+  const json s = json::parse(config_to_json(stored)), r = json::parse(config_to_json(requested));
+  for (const auto& [key, value] : s.items()) {
+    if (r.at(key) == value) continue;
+    DD_CHECK(std::find(kMayChange.begin(), kMayChange.end(), key) != kMayChange.end(), checkpoint,
+             ": a resumed run keeps the config it was trained with, but '", key, "' would change",
+             " from ", value.dump(), " to ", r.at(key).dump(),
+             " (a resume may change only max_steps, epochs, log_every, val_every, val_samples, "
+             "checkpoint_every and num_workers)");
+  }
+  validate(requested);
+  return requested;
+}
+
 void validate(const Config& c) {
   DD_CHECK(c.dataset == "synth" || c.dataset == "kitti" || c.dataset == "cityscapes",
            "config: 'dataset' must be synth, kitti or cityscapes, got '", c.dataset, "'");
@@ -165,6 +187,8 @@ void validate(const Config& c) {
   DD_CHECK(c.min_depth_bin > 0 && c.max_depth_bin > c.min_depth_bin,
            "config: need 0 < 'min_depth_bin' < 'max_depth_bin', got ", c.min_depth_bin, " and ",
            c.max_depth_bin);
+  DD_CHECK(c.bins_momentum >= 0 && c.bins_momentum < 1,
+           "config: 'bins_momentum' must be in [0, 1), got ", c.bins_momentum);
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",
            "config: 'occluded_voxels' must be nearest_visible or feature_max, got '",
            c.occluded_voxels, "'");

@@ -31,6 +31,8 @@ struct Config {
   int64_t num_depth_bins = 96;
   double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range
   double min_depth_bin = 0.1, max_depth_bin = 20.0;  // initial cost-volume bounds (adapted)
+  // Each bound moves as m * old + (1 - m) * new after every step (METHOD.md section 3: 0.99).
+  double bins_momentum = 0.99;
   // Depth that the disparity heads output before training (their bias is set to match); 0 keeps
   // Monodepth2's initialisation, whose sigmoid 0.5 starts every pixel at about 2 * min_depth.
   double initial_depth = 0.0;
@@ -82,6 +84,12 @@ Config load_config(const std::string& path);
 void apply_overrides(Config& config, const std::vector<std::string>& overrides);
 // The full config as pretty JSON (what a checkpoint stores).
 std::string config_to_json(const Config& config);
+// The config a resumed run continues with: `requested`, when it differs from the checkpoint's
+// `stored` config only in the length of the schedule or the cadence of its outputs (max_steps,
+// epochs, log_every, val_every, val_samples, checkpoint_every, num_workers); anything else would
+// make the resumed run differ from one that never stopped, so it is refused naming the key and
+// `checkpoint`.
+Config resume_config(const Config& stored, const Config& requested, const std::string& checkpoint);
 // Checks cross-field constraints (sizes multiple of 32, ranges); throws naming the key.
 void validate(const Config& config);
 

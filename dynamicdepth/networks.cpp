@@ -52,7 +52,7 @@ Tensor MatchingEncoder::hypotheses() const {
   return Tensor::linspace(min_depth_bin.item(), max_depth_bin.item(), num_bins);
 }
 
-void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor) {
+void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, double momentum) {
   DD_CHECK(prior_depth.dim() == 4 && prior_depth.size(1) == 1,
            "MatchingEncoder::update_bins: depth must be [B, 1, H, W], got ",
            prior_depth.shape_str());
@@ -61,8 +61,8 @@ void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor) {
   const double mean_min = mean(min(flat, 1).first).item();
   const double mean_max = mean(max(flat, 1).first).item();
   const double new_min = std::max(floor, 0.9 * mean_min), new_max = 1.1 * mean_max;
-  min_depth_bin.data()[0] = float(0.99 * min_depth_bin.item() + 0.01 * new_min);
-  max_depth_bin.data()[0] = float(0.99 * max_depth_bin.item() + 0.01 * new_max);
+  min_depth_bin.data()[0] = float(momentum * min_depth_bin.item() + (1 - momentum) * new_min);
+  max_depth_bin.data()[0] = float(momentum * max_depth_bin.item() + (1 - momentum) * new_max);
 }
 
 MatchingEncoder::Output MatchingEncoder::forward(const Tensor& image, const Tensor& lookup,

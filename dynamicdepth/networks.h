@@ -72,8 +72,9 @@ class MatchingEncoder : public nn::ResNet18Encoder {
   Tensor hypotheses() const;
   // After each training step (METHOD.md section 3): new_min = max(floor, 0.9 * mean over the batch
   // of each sample's minimum D^pr), new_max = 1.1 * mean of the maxima; each bound moves as
-  // 0.99 old + 0.01 new. prior_depth [B, 1, H, W]; floor is the model's min_depth (METHOD.md: 0.1).
-  void update_bins(const Tensor& prior_depth, double floor = 0.1);
+  // momentum * old + (1 - momentum) * new (METHOD.md: 0.99). prior_depth [B, 1, H, W]; floor is
+  // the model's min_depth (METHOD.md: 0.1).
+  void update_bins(const Tensor& prior_depth, double floor = 0.1, double momentum = 0.99);
 
   int64_t num_bins;
   std::shared_ptr<nn::Conv2d> reduce_conv;  // reduce_conv.0: 3x3, 64 + P -> 64, then ReLU

@@ -100,7 +100,8 @@ std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& 
 
 Trainer::Trainer(const Config& config, const TrainOptions& options)
     : config_(config), options_(options), gen_(config.seed) {
-  if (!options_.resume.empty()) config_ = checkpoint_config(options_.resume);
+  if (!options_.resume.empty())
+    config_ = resume_config(checkpoint_config(options_.resume), config, options_.resume);
   dynamicdepth::validate(config_);
   omp_set_num_threads(static_cast<int>(config_.threads));
   Generator init(config_.seed);
@@ -258,7 +259,8 @@ TrainSummary Trainer::run() {
         check_finite("the gradient of '" + name + "'", sum(p.grad()).item(), position_.step);
       }
       adam_->step();
-      model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth);
+      model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth,
+                                             config_.bins_momentum);
       position_.step++;
       position_.batch++;
       steps_this_run++;

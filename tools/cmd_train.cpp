@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <memory>
 
+#include "core/error.h"
+#include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/trainer.h"
 #include "tools/commands.h"
 
@@ -17,14 +19,22 @@ Command add_train(CLI::App& app) {
   auto a = std::make_shared<Args>();
   app.add_option("--config", a->config, "JSON config (keys of configs/default.json)");
   app.add_option("--set", a->set, "override one key: --set batch_size=2 --set domd=false");
-  app.add_option("--resume", a->resume, "continue from a checkpoint (its stored config is used)");
+  app.add_option("--resume", a->resume,
+                 "continue from a checkpoint with its stored config; --set may lengthen the "
+                 "schedule (max_steps, epochs) or change log/val/checkpoint cadence");
   app.add_flag("--quiet", a->quiet, "no progress bar");
   app.footer(
       "Defaults of every key: configs/default.json. Outputs go to out_dir: log.jsonl, "
       "checkpoint.safetensors, loss_curves.png, val_curves.png.");
   return [a]() {
-    dynamicdepth::Config config =
-        a->config.empty() ? dynamicdepth::Config{} : dynamicdepth::load_config(a->config);
+    DD_CHECK(a->resume.empty() || a->config.empty(),
+             "train: --resume continues with the checkpoint's stored config; give --set for the "
+             "keys a resume may change (e.g. --set max_steps=4000) instead of --config");
+    // A resume starts from the stored config; --set may then lengthen the schedule (resume_config
+    // refuses any other change, naming the key).
+    dynamicdepth::Config config = !a->resume.empty()  ? dynamicdepth::checkpoint_config(a->resume)
+                                  : a->config.empty() ? dynamicdepth::Config{}
+                                                      : dynamicdepth::load_config(a->config);
     dynamicdepth::apply_overrides(config, a->set);
     dynamicdepth::TrainOptions options;
     options.resume = a->resume;

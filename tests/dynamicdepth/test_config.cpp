@@ -40,3 +40,23 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(apply_overrides(c, {"occluded_voxels=max"}),
                     Catch::Contains("'occluded_voxels' must be nearest_visible or feature_max"));
 }
+
+TEST_CASE("a resume may lengthen the schedule but not change the training", "[config]") {
+  Config stored;
+  stored.max_steps = 1800;
+  Config longer = stored;
+  apply_overrides(longer, {"max_steps=4000", "val_every=100", "checkpoint_every=50"});
+  const Config c = resume_config(stored, longer, "run/checkpoint.safetensors");
+  CHECK(c.max_steps == 4000);
+  CHECK(c.val_every == 100);
+  CHECK(config_to_json(resume_config(stored, stored, "ck")) == config_to_json(stored));
+
+  Config other = stored;
+  apply_overrides(other, {"lr=3e-4"});
+  CHECK_THROWS_WITH(resume_config(stored, other, "run/checkpoint.safetensors"),
+                    Catch::Contains("run/checkpoint.safetensors: a resumed run keeps the config") &&
+                        Catch::Contains("'lr' would change from 0.0001 to 0.0003"));
+  Config moved = stored;
+  apply_overrides(moved, {"out_dir=elsewhere"});
+  CHECK_THROWS_WITH(resume_config(stored, moved, "ck"), Catch::Contains("'out_dir'"));
+}

@@ -63,6 +63,16 @@ TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[ne
   CHECK(h.numel() == 96);
   CHECK(h.at({0}) == Approx(0.126));
   CHECK(h.at({95}) == Approx(20.02));
+  // With momentum 0.9 (config bins_momentum) the same batch moves each bound 10 %:
+  // 0.9 * 0.126 + 0.1 * 2.7 = 0.3834 and 0.9 * 20.02 + 0.1 * 22 = 20.218.
+  enc.update_bins(d, 0.1, 0.9);
+  CHECK(enc.min_depth_bin.item() == Approx(0.3834));
+  CHECK(enc.max_depth_bin.item() == Approx(20.218));
+}
+
+TEST_CASE("bins_momentum of 1 or more is refused by name", "[networks]") {
+  CHECK_THROWS_WITH(config_from_json(R"({"bins_momentum": 1.0})", "cfg.json"),
+                    Catch::Contains("'bins_momentum' must be in [0, 1)"));
 }
 
 TEST_CASE("initial_depth sets the disparity heads so an untrained model starts near that depth",
