@@ -1,6 +1,8 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
 // with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
 // stops the step by name; and two steps on Cityscapes' layout.
+#include <unistd.h>
+
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdio>
@@ -8,6 +10,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include "data/data_test_util.h"
@@ -21,22 +24,36 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// 3 sequences (train, val, test) of 6 frames at 96x64, rendered once per test run.
+// A folder removed when the test process exits.
+struct TempDir {
+  std::string path;
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+};
+
+// 3 sequences (train, val, test) of 6 frames at 96x64, rendered once per test process. The folder
+// is the process's own: ctest -j runs the cases of this file as parallel processes, and a shared
+// folder let one process re-render it while another was reading it.
+std::string render_tiny_street() {
+  const std::string d =
+      (fs::temp_directory_path() / ("dd_test_trainer_street_" + std::to_string(getpid()))).string();
+  fs::remove_all(d);
+  synth::SynthOptions o;
+  o.out_dir = d;
+  o.sequences = 3;
+  o.frames = 6;
+  o.width = 96;
+  o.height = 64;
+  o.seed = 5;
+  synth::render_dataset(o);
+  return d;
+}
+
 const std::string& tiny_street() {
-  static const std::string dir = [] {
-    const std::string d = (fs::temp_directory_path() / "dd_test_trainer_street").string();
-    fs::remove_all(d);
-    synth::SynthOptions o;
-    o.out_dir = d;
-    o.sequences = 3;
-    o.frames = 6;
-    o.width = 96;
-    o.height = 64;
-    o.seed = 5;
-    synth::render_dataset(o);
-    return d;
-  }();
-  return dir;
+  static const TempDir dir{render_tiny_street()};
+  return dir.path;
 }
 
 Config tiny_config(const std::string& out_dir) {
