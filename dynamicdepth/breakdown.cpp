@@ -5,7 +5,6 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
-#include "dynamicdepth/data/sample.h"
 
 namespace dd::dynamicdepth {
 
@@ -68,16 +67,9 @@ void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
 }
 
 void ErrorBreakdown::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
-  DD_CHECK(pred_depth.dim() == 4 && pred_depth.size(0) == batch.size && pred_depth.size(1) == 1,
-           "ErrorBreakdown: batch prediction must be [B, 1, h, w] with B = ", batch.size, ", got ",
-           pred_depth.shape_str());
-  for (int64_t b = 0; b < batch.size; ++b) {
-    if (batch.has_depth.at({b}) < 0.5f) continue;
-    Tensor mask;
-    if (batch.has_masks.defined() && batch.has_masks.at({b}) > 0.5f)
-      mask = batch.masks.select(0, b).select(0, batch.target);  // [1, H, W]
-    add(pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
-  }
+  for_each_sample_with_depth(
+      batch, pred_depth, "ErrorBreakdown",
+      [this](const Tensor& pred, const Tensor& gt, const Tensor& mask) { add(pred, gt, mask); });
 }
 
 std::vector<BreakdownRow> ErrorBreakdown::rows() const {

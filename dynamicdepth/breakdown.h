@@ -58,10 +58,10 @@ class ErrorBreakdown {
 // A table with one row per BreakdownRow (four decimals), headed by `title`.
 std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
                              TableFormat format);
-// Named sets of rows (e.g. "final" and "prior") as JSON text (indented by 2):
-//   {"final": {"all": {"pixels": .., "share": .., "abs_rel": .., "log_ratio": .., "contribution":
-//   ..},
-//              "0-5 m": {...}, ...}, "prior": {...}}
+// Named sets of rows (e.g. "final" and "prior") as JSON text (indented by 2), one object per row:
+//   {"final": {"all": {"pixels", "share", "abs_rel", "log_ratio", "contribution"},
+//              "0-5 m": {...}, ...},
+//    "prior": {...}}
 using NamedBreakdown = std::pair<std::string, std::vector<BreakdownRow>>;
 std::string breakdown_json(const std::vector<NamedBreakdown>& sets);
 

@@ -280,17 +280,25 @@ void Evaluator::add(const ImageEval& e) {
   images_.push_back(e);
 }
 
-void Evaluator::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
+void for_each_sample_with_depth(
+    const data::Batch& batch, const Tensor& pred_depth, const char* what,
+    const std::function<void(const Tensor&, const Tensor&, const Tensor&)>& f) {
   DD_CHECK(pred_depth.dim() == 4 && pred_depth.size(0) == batch.size && pred_depth.size(1) == 1,
-           "evaluate: batch prediction must be [B, 1, h, w] with B = ", batch.size, ", got ",
+           what, ": batch prediction must be [B, 1, h, w] with B = ", batch.size, ", got ",
            pred_depth.shape_str());
   for (int64_t b = 0; b < batch.size; ++b) {
     if (batch.has_depth.at({b}) < 0.5f) continue;
     Tensor mask;
     if (batch.has_masks.defined() && batch.has_masks.at({b}) > 0.5f)
       mask = batch.masks.select(0, b).select(0, batch.target);  // [1, H, W]
-    add(pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
+    f(pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
   }
+}
+
+void Evaluator::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
+  for_each_sample_with_depth(
+      batch, pred_depth, "evaluate",
+      [this](const Tensor& pred, const Tensor& gt, const Tensor& mask) { add(pred, gt, mask); });
 }
 
 EvalResult Evaluator::result() const {
