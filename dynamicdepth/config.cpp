@@ -61,6 +61,7 @@ const std::map<std::string, Field>& schema() {
       {"min_depth_bin", field(&Config::min_depth_bin)},
       {"max_depth_bin", field(&Config::max_depth_bin)},
       {"initial_depth", field(&Config::initial_depth)},
+      {"photometric_scales", field(&Config::photometric_scales)},
       {"bins_momentum", field(&Config::bins_momentum)},
       {"pretrained", field(&Config::pretrained)},
       {"init_from", field(&Config::init_from)},
@@ -187,6 +188,9 @@ void validate(const Config& c) {
   DD_CHECK(c.min_depth_bin > 0 && c.max_depth_bin > c.min_depth_bin,
            "config: need 0 < 'min_depth_bin' < 'max_depth_bin', got ", c.min_depth_bin, " and ",
            c.max_depth_bin);
+  DD_CHECK(c.photometric_scales == "full_resolution" || c.photometric_scales == "per_scale",
+           "config: 'photometric_scales' must be full_resolution or per_scale, got '",
+           c.photometric_scales, "'");
   DD_CHECK(c.bins_momentum >= 0 && c.bins_momentum < 1,
            "config: 'bins_momentum' must be in [0, 1), got ", c.bins_momentum);
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",

@@ -59,6 +59,10 @@ struct Config {
   double lr_gamma = 0.1;
   int64_t freeze_after_steps = 0;  // freeze the depth prior and pose nets after N steps (0 = never)
   double ssim_weight = 0.85;
+  // Where each scale's photometric loss is computed: "full_resolution" (Monodepth2: the disparity
+  // upsampled to the input) or "per_scale" (Monodepth v1, the authors' v1_multiscale: the images
+  // and K of that scale, so coarse scales see large motions as small ones).
+  std::string photometric_scales = "full_resolution";
   double smoothness_weight = 1e-3;
   uint64_t seed = 0;
   int64_t threads = 2;

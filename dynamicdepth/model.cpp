@@ -100,6 +100,18 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
   const Tensor& K = batch.K[0];
   const Tensor& inv_K = batch.inv_K[0];
   const bool train_prior = phase != Phase::MultiFrame;
+  const bool per_scale = c.photometric_scales == "per_scale";
+  // Where scale s's photometric loss is computed: at the input resolution with the disparity
+  // upsampled (Monodepth2, the default), or at scale s's own resolution with the images and K of
+  // that level (Monodepth v1; the authors' v1_multiscale).
+  struct PhotometricScale {
+    int level = 0;
+    Tensor image(const Tensor& x) const { return at_scale(x, level); }
+    Tensor depth(const Tensor& disp, const Tensor& full, float lo, float hi) const {
+      return level == 0 ? full : full_resolution_depth(disp, disp.size(2), disp.size(3), lo, hi);
+    }
+  };
+  const auto photometric_scale = [per_scale](int s) { return PhotometricScale{per_scale ? s : 0}; };
   const bool train_multi = phase != Phase::PriorOnly;
 
   // Poses and the depth prior (without gradient when frozen).
@@ -122,15 +134,23 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
   // The depth prior's own self-supervised loss: min reprojection + automask + smoothness, on the
   // plain (not DOMD-corrected) sources.
   if (train_prior) {
-    const std::vector<Tensor> identity = {photometric_error(I_t, I_prev, gamma),
-                                          photometric_error(I_t, I_next, gamma)};
+    std::vector<Tensor> identity;
     for (int s = 0; s < 4; ++s) {
-      const WarpedSource wp = warp_source(I_prev, Tensor(), depth_prior[s], T_prev, K, inv_K);
-      const WarpedSource wn = warp_source(I_next, Tensor(), depth_prior[s], T_next, K, inv_K);
+      const PhotometricScale ps = photometric_scale(s);
+      const Tensor target = ps.image(I_t);
+      if (s == 0 || per_scale) {
+        identity = {photometric_error(target, ps.image(I_prev), gamma),
+                    photometric_error(target, ps.image(I_next), gamma)};
+      }
+      const Tensor depth = ps.depth(disp_prior[s], depth_prior[s], min_d, max_d);
+      const WarpedSource wp = warp_source(ps.image(I_prev), Tensor(), depth, T_prev,
+                                          batch.K[ps.level], batch.inv_K[ps.level]);
+      const WarpedSource wn = warp_source(ps.image(I_next), Tensor(), depth, T_next,
+                                          batch.K[ps.level], batch.inv_K[ps.level]);
       prior_scales[s].reprojection =
-          automasked_reprojection_loss(
-              {photometric_error(I_t, wp.image, gamma), photometric_error(I_t, wn.image, gamma)},
-              identity, gen)
+          automasked_reprojection_loss({photometric_error(target, wp.image, gamma),
+                                        photometric_error(target, wn.image, gamma)},
+                                       identity, gen)
               .loss;
       prior_scales[s].smoothness = smoothness_loss(disp_prior[s], at_scale(I_t, s));
     }
@@ -187,24 +207,34 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       cv_depth_full = upsample_nearest2d(mf.cost_volume.argmin_depth, 4);
       confidence_full = upsample_nearest2d(mf.cost_volume.confidence, 4);
     }
-    const std::vector<Tensor> identity = {photometric_error(I_t, I_prev, gamma),
-                                          photometric_error(I_t, I_next, gamma)};
+    std::vector<Tensor> identity;
     multi_scales.resize(4);
     for (int s = 0; s < 4; ++s) {
       const Tensor depth = full_resolution_depth(mf.disparities[s], H, W, min_d, max_d);
       if (s == 0) result.depth = depth.detach();
+      const PhotometricScale ps = photometric_scale(s);
+      const Tensor target = ps.image(I_t);
+      if (!c.loss_switching && (s == 0 || per_scale)) {
+        identity = {photometric_error(target, ps.image(I_prev), gamma),
+                    photometric_error(target, ps.image(I_next), gamma)};
+      }
+      const Tensor depth_ps = ps.depth(mf.disparities[s], depth, min_d, max_d);
       // The poses are detached here: the pose net learns from the depth prior's loss only. With
       // the multi-frame loss's gradient too, training from scratch collapsed to a constant depth
       // within 40 steps (both nets' smoothness terms went to 0; measured at 192x64, lr 1e-4),
       // and it did not with this detach (docs/METHOD_NOTES.md).
-      const WarpedSource wp = warp_source(d_prev.image, c.domd ? d_prev.occluded : Tensor(), depth,
-                                          T_prev.detach(), K, inv_K);
-      const WarpedSource wn = warp_source(d_next.image, c.domd ? d_next.occluded : Tensor(), depth,
-                                          T_next.detach(), K, inv_K);
-      const Tensor eo_prev = c.loss_masking ? occlusion_masked_error(I_t, wp, gamma)
-                                            : photometric_error(I_t, wp.image, gamma);
-      const Tensor eo_next = c.loss_masking ? occlusion_masked_error(I_t, wn, gamma)
-                                            : photometric_error(I_t, wn.image, gamma);
+      const Tensor& K_ps = batch.K[ps.level];
+      const Tensor& inv_K_ps = batch.inv_K[ps.level];
+      const WarpedSource wp =
+          warp_source(ps.image(d_prev.image), c.domd ? ps.image(d_prev.occluded) : Tensor(),
+                      depth_ps, T_prev.detach(), K_ps, inv_K_ps);
+      const WarpedSource wn =
+          warp_source(ps.image(d_next.image), c.domd ? ps.image(d_next.occluded) : Tensor(),
+                      depth_ps, T_next.detach(), K_ps, inv_K_ps);
+      const Tensor eo_prev = c.loss_masking ? occlusion_masked_error(target, wp, gamma)
+                                            : photometric_error(target, wp.image, gamma);
+      const Tensor eo_next = c.loss_masking ? occlusion_masked_error(target, wn, gamma)
+                                            : photometric_error(target, wn.image, gamma);
       if (c.loss_switching) {
         multi_scales[s].reprojection =
             occlusion_switched_loss(eo_prev, wp.occluded, eo_next, wn.occluded).loss;

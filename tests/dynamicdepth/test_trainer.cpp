@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
@@ -227,4 +228,37 @@ TEST_CASE("a NaN in the inputs stops the step with the term named", "[trainer]")
     }
   }
   CHECK(found_nan);
+}
+
+TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not scale 0's",
+          "[trainer]") {
+  // Scale 0 is computed the same way in both modes (full resolution, K of level 0), so the logged
+  // scale-0 reprojection terms must agree to the bit; scales 1-3 differ (their images, depths and
+  // K are those of their own level), so the per-net totals must not.
+  Config c = tiny_config("unused");
+  c.batch_size = 2;
+  auto dataset = open_dataset(c, "train", true);
+  data::LoaderOptions lo;
+  lo.batch_size = 2;
+  lo.workers = 0;
+  data::DataLoader loader(dataset, lo);
+  loader.start_epoch(0);
+  data::Batch batch;
+  REQUIRE(loader.next(batch));
+  auto terms = [&](const std::string& mode) {
+    Config m = c;
+    m.photometric_scales = mode;
+    Generator init(1), noise(2);
+    DynamicDepthModel model(m, init);
+    const StepResult r = model.training_step(batch, Phase::Joint, noise);
+    std::map<std::string, float> out;
+    for (const auto& [name, t] : r.terms) out[name] = t.item();
+    return out;
+  };
+  const auto full = terms("full_resolution"), per = terms("per_scale");
+  for (const auto& [name, v] : per) CHECK(std::isfinite(v));
+  CHECK(per.at("prior/reprojection") == full.at("prior/reprojection"));
+  CHECK(per.at("multi/reprojection") == full.at("multi/reprojection"));
+  CHECK(per.at("prior/total") != full.at("prior/total"));
+  CHECK(per.at("multi/total") != full.at("multi/total"));
 }
