@@ -90,23 +90,8 @@ Command add_demo(CLI::App& app) {
     const auto start = std::chrono::steady_clock::now();
     fs::create_directories(a->out + "/panels");
 
-    // 1. The synthetic street, rendered unless the folder holds this renderer's output already.
-    const std::string manifest = a->data + "/manifest.json";
-    int rendered_by = -1;
-    if (fs::exists(manifest)) {
-      const auto m =
-          nlohmann::json::parse(read_file(manifest), nullptr, /*allow_exceptions=*/false);
-      if (!m.is_object()) {
-        std::printf("[demo] %s is not valid JSON: rendering the street again\n", manifest.c_str());
-      } else {
-        // Manifests before the version key came from renderer version 1.
-        rendered_by = m.value("renderer_version", 1);
-        if (rendered_by != synth::kRendererVersion)
-          std::printf("[demo] %s was rendered by renderer version %d, not %d: rendering it again\n",
-                      a->data.c_str(), rendered_by, synth::kRendererVersion);
-      }
-    }
-    if (rendered_by != synth::kRendererVersion) {
+    // 1. The synthetic street.
+    if (!fs::exists(a->data + "/manifest.json")) {
       synth::SynthOptions so;
       so.out_dir = a->data;
       std::printf("[demo] rendering the synthetic street into %s\n", a->data.c_str());

@@ -464,7 +464,6 @@ RenderSummary render_dataset(const SynthOptions& opt, const ProgressCallback& pr
   json manifest = {
       {"format", "dynamicdepth-synth"},
       {"layout_version", 1},
-      {"renderer_version", kRendererVersion},
       {"seed", opt.seed},
       {"width", opt.width},
       {"height", opt.height},

@@ -18,9 +18,7 @@
 // comes from a seeded std::mt19937_64 before rendering; textures and sub-pixel jitter are hash
 // functions of position, so the parallel loops hold no random state.
 //
-// Layout written by render_dataset (layout_version 1), DIR = options.out_dir. The manifest also
-// records kRendererVersion, so that a folder rendered by an older renderer (same layout, other
-// pixels for the same seed) can be told apart and rendered again:
+// Layout written by render_dataset (layout_version 1), DIR = options.out_dir:
 // clang-format off
 //   DIR/manifest.json                 sequences, frame counts, size, seed, split, class ids
 //   DIR/seq_NNN/poses.txt             per frame: camera-to-world 3x4, row-major (KITTI's form)
@@ -53,10 +51,6 @@
 #include <string>
 
 namespace dd::synth {
-
-// Bumped whenever the same options render other bytes. 2: vehicle paint weathering and stronger
-// plaster stains (textures the photometric loss can lock onto at 192x64).
-constexpr int kRendererVersion = 2;
 
 // Cityscapes label ids (not train ids).
 enum Label : uint8_t {

@@ -165,8 +165,8 @@ Color facade(const Sequence& seq, const Material& m, const TexInput& in) {
     wall = m.c0 * (1.f + var + 0.12f * fbm2(s * 6, t * 6, rm * 6, 3, seed));
     wall = mix(wall, Color(0.7f, 0.68f, 0.64f), mortar);
   } else {  // plaster with stains and a cornice at every floor
-    wall = m.c0 * (1.f + 0.22f * fbm2(s * 2.5, t * 2.5, rm * 2.5, 6, seed) +
-                   0.2f * fbm2(s * 0.6, t * 0.6, rm * 0.6, 3, seed + 5));
+    wall = m.c0 * (1.f + 0.12f * fbm2(s * 2.5, t * 2.5, rm * 2.5, 6, seed) +
+                   0.14f * fbm2(s * 0.3, t * 0.3, rm * 0.3, 2, seed + 5));
     if (t > gf - 0.2) wall *= 1.f + 0.14f * lines(t - gf, fh, 0.2, rt);
   }
   wall *= 1.f - 0.3f * box(t, -1.0, 0.5, rt);  // darker plinth
@@ -223,22 +223,14 @@ Color facade(const Sequence& seq, const Material& m, const TexInput& in) {
   return col;
 }
 
-// Vehicle paint as a factor on the base colour: fine grain (f per metre) plus weathering (dust,
-// dried rain, faded panels) at 0.5-1 m. With the fine grain alone a body is flat at the training
-// resolution (it fades below two pixels): the photometric loss then only sees the outline, and
-// near parked cars were the largest error of the demo (docs/METHOD_NOTES.md).
-float paint(const Vector3d& p, double footprint, double f, uint32_t seed) {
-  return 1.f + 0.05f * fbm3(p.x() * f, p.y() * f, p.z() * f, footprint * f, 3, seed) +
-         0.28f * fbm3(p.x() * 1.3, p.y() * 1.3, p.z() * 1.3, footprint * 1.3, 3, seed + 9);
-}
-
 Color car_body(const Material& m, const TexInput& in) {
   const Primitive& pr = *in.prim;
   const Vector3d& p = in.p;
   const int ax = major_axis(in.n);
   const double h = -p.y(), bottom = -pr.hi.y(), top = -pr.lo.y();
   const double rx = foot(in, 0), ry = foot(in, 1), rz = foot(in, 2);
-  Color c = m.c0 * paint(p, foot_max(in), 4, m.seed);
+  Color c =
+      m.c0 * (1.f + 0.05f * fbm3(p.x() * 4, p.y() * 4, p.z() * 4, foot_max(in) * 4, 3, m.seed));
   if (ax == 1) return c;                             // bonnet and boot
   c = mix(c, m.c1, box(h, -1.0, bottom + 0.2, ry));  // bumpers and sills
   if (ax == 0) {                                     // sides: door seams and handles
@@ -306,7 +298,8 @@ Color bus_body(const Material& m, const TexInput& in) {
   if (ax == 1) return m.c0 * 0.9f;
   const double h = -p.y(), H = -pr.lo.y();
   const double rx = foot(in, 0), ry = foot(in, 1), rz = foot(in, 2);
-  Color c = m.c0 * paint(p, foot_max(in), 3, m.seed);
+  Color c =
+      m.c0 * (1.f + 0.06f * fbm3(p.x() * 3, p.y() * 3, p.z() * 3, foot_max(in) * 3, 3, m.seed));
   c = mix(c, m.c2, box(h, 1.0, 1.22, ry));
   c = mix(c, m.c1 * 0.3f, box(h, -1.0, 0.55, ry));
   float g = 0;
@@ -329,7 +322,7 @@ Color truck_box(const Material& m, const TexInput& in) {
   const Vector3d& p = in.p;
   const int ax = major_axis(in.n);
   const double h = -p.y(), rr = foot_max(in), ry = foot(in, 1);
-  Color c = m.c0 * paint(p, rr, 2, m.seed);
+  Color c = m.c0 * (1.f + 0.08f * fbm3(p.x() * 2, p.y() * 2, p.z() * 2, rr * 2, 4, m.seed));
   if (ax == 1) return c;
   const int sa = ax == 0 ? 2 : 0;
   const double s = p[sa], mid = 0.5 * (pr.lo[sa] + pr.hi[sa]),

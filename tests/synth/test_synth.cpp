@@ -67,7 +67,6 @@ TEST_CASE("synth: manifest, split and file formats", "[synth]") {
   CHECK(calls == std::vector<int64_t>{1, 2, 3, 4, 5, 6});  // once per frame, in order
   const auto m = read_json(d / "manifest.json");
   CHECK(m["layout_version"] == 1);
-  CHECK(m["renderer_version"] == dd::synth::kRendererVersion);
   CHECK(m["width"] == 208);
   CHECK(m["height"] == 64);
   // 3 sequences: one test (the last), one val, one train.
