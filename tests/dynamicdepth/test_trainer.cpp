@@ -1,6 +1,6 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
 // with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
-// stops the step by name; and two steps on Cityscapes' layout.
+// stops the step by name, per-scale photometric losses; and two steps on Cityscapes' layout.
 #include <unistd.h>
 
 #include <catch2/catch.hpp>
