@@ -75,6 +75,18 @@ Config tiny_config(const std::string& out_dir) {
   return c;
 }
 
+// The first batch (c.batch_size samples, augmented as in training) of epoch 0 of c's train split.
+data::Batch first_training_batch(const Config& c) {
+  data::LoaderOptions lo;
+  lo.batch_size = c.batch_size;
+  lo.workers = 0;
+  data::DataLoader loader(open_dataset(c, "train", true), lo);
+  loader.start_epoch(0);
+  data::Batch batch;
+  REQUIRE(loader.next(batch));
+  return batch;
+}
+
 }  // namespace
 
 TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[trainer]") {
@@ -206,14 +218,7 @@ TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
 
 TEST_CASE("a NaN in the inputs stops the step with the term named", "[trainer]") {
   Config c = tiny_config("unused");
-  auto dataset = open_dataset(c, "train", true);
-  data::LoaderOptions lo;
-  lo.batch_size = 1;
-  lo.workers = 0;
-  data::DataLoader loader(dataset, lo);
-  loader.start_epoch(0);
-  data::Batch batch;
-  REQUIRE(loader.next(batch));
+  data::Batch batch = first_training_batch(c);
   batch.frames.data()[5] = std::nanf("");
   Generator gen(1);
   DynamicDepthModel model(c, gen);
@@ -237,14 +242,7 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   // K are those of their own level), so the per-net totals must not.
   Config c = tiny_config("unused");
   c.batch_size = 2;
-  auto dataset = open_dataset(c, "train", true);
-  data::LoaderOptions lo;
-  lo.batch_size = 2;
-  lo.workers = 0;
-  data::DataLoader loader(dataset, lo);
-  loader.start_epoch(0);
-  data::Batch batch;
-  REQUIRE(loader.next(batch));
+  const data::Batch batch = first_training_batch(c);
   auto terms = [&](const std::string& mode) {
     Config m = c;
     m.photometric_scales = mode;
