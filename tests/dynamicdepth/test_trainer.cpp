@@ -1,8 +1,6 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
 // with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
 // stops the step by name, per-scale photometric losses; and two steps on Cityscapes' layout.
-#include <unistd.h>
-
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdio>
@@ -11,7 +9,6 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
-#include <system_error>
 #include <vector>
 
 #include "data/data_test_util.h"
@@ -25,36 +22,24 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// A folder removed when the test process exits.
-struct TempDir {
-  std::string path;
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
-
-// 3 sequences (train, val, test) of 6 frames at 96x64, rendered once per test process. The folder
-// is the process's own: ctest -j runs the cases of this file as parallel processes, and a shared
-// folder let one process re-render it while another was reading it.
-std::string render_tiny_street() {
-  const std::string d =
-      (fs::temp_directory_path() / ("dd_test_trainer_street_" + std::to_string(getpid()))).string();
-  fs::remove_all(d);
-  synth::SynthOptions o;
-  o.out_dir = d;
-  o.sequences = 3;
-  o.frames = 6;
-  o.width = 96;
-  o.height = 64;
-  o.seed = 5;
-  synth::render_dataset(o);
-  return d;
-}
-
+// 3 sequences (train, val, test) of 6 frames at 96x64, rendered once per test process into a
+// folder of its own (removed at exit): ctest -j runs the cases of this file as parallel
+// processes, and a shared folder let one process re-render it while another was reading it.
 const std::string& tiny_street() {
-  static const TempDir dir{render_tiny_street()};
-  return dir.path;
+  static const dd_test::TempDir root;
+  static const std::string dir = [] {
+    const std::string d = (root.path() / "street").string();
+    synth::SynthOptions o;
+    o.out_dir = d;
+    o.sequences = 3;
+    o.frames = 6;
+    o.width = 96;
+    o.height = 64;
+    o.seed = 5;
+    synth::render_dataset(o);
+    return d;
+  }();
+  return dir;
 }
 
 Config tiny_config(const std::string& out_dir) {
