@@ -35,12 +35,15 @@ ErrorBreakdown::ErrorBreakdown(EvalOptions options, std::vector<double> depth_ed
 }
 
 void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
-                         const Tensor& dynamic_mask) {
+                         const Tensor& dynamic_mask, const Tensor& moving_mask) {
   const AlignedPrediction a = align_prediction(pred_depth, gt_depth, options_);
   const Tensor gt = gt_depth.contiguous();
   const int64_t H = a.depth.size(1), W = a.depth.size(2);
   const Tensor mask = dynamic_mask.defined() ? mask_at_size(dynamic_mask, H, W) : Tensor();
   any_mask_ = any_mask_ || mask.defined();
+  const Tensor moving =
+      mask.defined() && moving_mask.defined() ? mask_at_size(moving_mask, H, W) : Tensor();
+  any_moving_ = any_moving_ || moving.defined();
   const float* pred = a.depth.data();
   const float* valid = a.valid.data();
   const float* g = gt.data();
@@ -62,14 +65,22 @@ void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
         break;
       }
     }
-    if (mask.defined()) add_to(mask.data()[i] > 0.5f ? dynamic_ : static_);
+    if (!mask.defined()) continue;
+    const bool dynamic = mask.data()[i] > 0.5f;
+    add_to(dynamic ? dynamic_ : static_);
+    if (dynamic && moving.defined()) add_to(moving.data()[i] > 0.5f ? moving_ : still_);
   }
 }
 
 void ErrorBreakdown::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
   for_each_sample_with_depth(
       batch, pred_depth, "ErrorBreakdown",
-      [this](const Tensor& pred, const Tensor& gt, const Tensor& mask) { add(pred, gt, mask); });
+      [this, &batch](int64_t b, const Tensor& pred, const Tensor& gt, const Tensor& mask) {
+        Tensor moving;
+        if (batch.moving.defined() && batch.has_moving.at({b}) > 0.5f)
+          moving = batch.moving.select(0, b).select(0, batch.target);  // [1, H, W]
+        add(pred, gt, mask, moving);
+      });
 }
 
 std::vector<BreakdownRow> ErrorBreakdown::rows() const {
@@ -92,6 +103,10 @@ std::vector<BreakdownRow> ErrorBreakdown::rows() const {
     row("static", static_);
     row("dynamic", dynamic_);
   }
+  if (any_moving_) {
+    row("dyn moving", moving_);
+    row("dyn still", still_);
+  }
   return out;
 }
 
@@ -101,8 +116,8 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
   const bool md = format == TableFormat::Markdown;
   out += md ? "\n| pixels | share | Abs Rel | contribution | mean ln(pred/gt) | count |\n"
               "|---|---:|---:|---:|---:|---:|\n"
-            : "pixels    |  share | Abs Rel | contrib | ln(pred/gt) |    count\n"
-              "------------------------------------------------------------------\n";
+            : "pixels     |  share | Abs Rel | contrib | ln(pred/gt) |    count\n"
+              "-------------------------------------------------------------------\n";
   for (const BreakdownRow& r : rows) {
     char line[160];
     if (md) {
@@ -110,7 +125,7 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
                     fixed4(r.share).c_str(), fixed4(r.abs_rel).c_str(),
                     fixed4(r.contribution).c_str(), r.log_ratio, static_cast<long long>(r.pixels));
     } else {
-      std::snprintf(line, sizeof line, "%-9s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
+      std::snprintf(line, sizeof line, "%-10s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
                     r.name.c_str(), r.share, r.abs_rel, r.contribution, r.log_ratio,
                     static_cast<long long>(r.pixels));
     }

@@ -8,7 +8,8 @@
 //   log_ratio  = mean over its pixels of ln(pred / gt): < 0 too near, > 0 too far
 //   contribution = share * abs_rel
 // so that the contributions of a partition (the depth ranges; static + dynamic) add up to the
-// pooled Abs Rel of all pixels (the "all" row), which differs from the tables' per-image mean.
+// pooled Abs Rel of all pixels (the "all" row), and those of "dyn moving" + "dyn still" add up to
+// the "dynamic" row's. The pooled Abs Rel differs from the tables' per-image mean.
 #pragma once
 
 #include <cstdint>
@@ -22,7 +23,7 @@
 namespace dd::dynamicdepth {
 
 struct BreakdownRow {
-  std::string name;  // "all", "0-5 m", ..., "static", "dynamic"
+  std::string name;  // "all", "0-5 m", ..., "static", "dynamic", "dyn moving", "dyn still"
   int64_t pixels = 0;
   double share = 0, abs_rel = 0, log_ratio = 0, contribution = 0;
 };
@@ -35,12 +36,17 @@ class ErrorBreakdown {
                           std::vector<double> depth_edges = {0, 5, 10, 20, 40, 80});
 
   // One image: pred_depth [1, h, w] > 0, gt_depth [1, H, W] (0 = none), dynamic_mask S_t at any
-  // size or undefined (then its pixels count as neither static nor dynamic).
-  void add(const Tensor& pred_depth, const Tensor& gt_depth, const Tensor& dynamic_mask = {});
-  // Every sample of a batch with depth, as Evaluator::add_batch. pred_depth [B, 1, h, w].
+  // size or undefined (then its pixels count as neither static nor dynamic). moving_mask (any
+  // size, optional; with S_t only) splits the dynamic pixels into moving and still ones (parked
+  // cars, standing people: in S by their class, static in fact).
+  void add(const Tensor& pred_depth, const Tensor& gt_depth, const Tensor& dynamic_mask = {},
+           const Tensor& moving_mask = {});
+  // Every sample of a batch with depth, as Evaluator::add_batch; Batch::moving (synthetic data)
+  // gives the moving mask. pred_depth [B, 1, h, w].
   void add_batch(const data::Batch& batch, const Tensor& pred_depth);
 
-  // "all", then one row per depth range, then "static" and "dynamic" (when any image had a mask).
+  // "all", then one row per depth range, then "static" and "dynamic" (when any image had a mask),
+  // then "dyn moving" and "dyn still" (when any had a moving mask too).
   std::vector<BreakdownRow> rows() const;
 
  private:
@@ -50,9 +56,9 @@ class ErrorBreakdown {
   };
   EvalOptions options_;
   std::vector<double> edges_;
-  Sum all_, static_, dynamic_;
+  Sum all_, static_, dynamic_, moving_, still_;
   std::vector<Sum> ranges_;
-  bool any_mask_ = false;
+  bool any_mask_ = false, any_moving_ = false;
 };
 
 // A table with one row per BreakdownRow (four decimals), headed by `title`.

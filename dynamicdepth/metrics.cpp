@@ -282,7 +282,7 @@ void Evaluator::add(const ImageEval& e) {
 
 void for_each_sample_with_depth(
     const data::Batch& batch, const Tensor& pred_depth, const char* what,
-    const std::function<void(const Tensor&, const Tensor&, const Tensor&)>& f) {
+    const std::function<void(int64_t, const Tensor&, const Tensor&, const Tensor&)>& f) {
   DD_CHECK(pred_depth.dim() == 4 && pred_depth.size(0) == batch.size && pred_depth.size(1) == 1,
            what, ": batch prediction must be [B, 1, h, w] with B = ", batch.size, ", got ",
            pred_depth.shape_str());
@@ -291,14 +291,14 @@ void for_each_sample_with_depth(
     Tensor mask;
     if (batch.has_masks.defined() && batch.has_masks.at({b}) > 0.5f)
       mask = batch.masks.select(0, b).select(0, batch.target);  // [1, H, W]
-    f(pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
+    f(b, pred_depth.select(0, b), batch.depth_gt.at(size_t(b)), mask);
   }
 }
 
 void Evaluator::add_batch(const data::Batch& batch, const Tensor& pred_depth) {
-  for_each_sample_with_depth(
-      batch, pred_depth, "evaluate",
-      [this](const Tensor& pred, const Tensor& gt, const Tensor& mask) { add(pred, gt, mask); });
+  for_each_sample_with_depth(batch, pred_depth, "evaluate",
+                             [this](int64_t, const Tensor& pred, const Tensor& gt,
+                                    const Tensor& mask) { add(pred, gt, mask); });
 }
 
 EvalResult Evaluator::result() const {

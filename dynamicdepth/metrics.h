@@ -98,12 +98,12 @@ AlignedPrediction align_prediction(const Tensor& pred_depth, const Tensor& gt_de
 // prediction; at that size already, the mask itself.
 Tensor mask_at_size(const Tensor& mask, int64_t height, int64_t width);
 
-// Calls f(prediction [1, h, w], GT [1, H, W], S_t [1, H, W] or undefined) for every sample of a
-// batch with depth; S_t = batch.masks[b, target] where the sample has masks. pred_depth
+// Calls f(b, prediction [1, h, w], GT [1, H, W], S_t [1, H, W] or undefined) for every sample b
+// of a batch with depth; S_t = batch.masks[b, target] where the sample has masks. pred_depth
 // [B, 1, h, w]; `what` names the caller in the shape error.
 void for_each_sample_with_depth(
     const data::Batch& batch, const Tensor& pred_depth, const char* what,
-    const std::function<void(const Tensor&, const Tensor&, const Tensor&)>& f);
+    const std::function<void(int64_t, const Tensor&, const Tensor&, const Tensor&)>& f);
 
 // One image's evaluation.
 struct ImageEval {

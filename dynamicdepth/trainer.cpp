@@ -77,6 +77,7 @@ std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& 
     static_cast<data::DatasetOptions&>(o) = base;
     o.root = c.data_path;
     o.split = split;
+    o.moving_masks = !training;  // only the evaluation's breakdown reads them
     return std::make_shared<data::SyntheticDataset>(o);
   }
   if (c.dataset == "kitti") {

@@ -86,6 +86,14 @@ void Dataset::validate() const {
                  size_str(s.image_width, s.image_height));
           }
         }
+        if (!f.instances.empty() && first_time(f.instances)) {
+          const ImageInfo info = probe_image(f.instances, "instance map");
+          if (info.width != s.image_width || info.height != s.image_height || info.channels != 1) {
+            fail("instance map " + f.instances + ": is " + size_str(info.width, info.height) +
+                 " with " + std::to_string(info.channels) + " channels, expected " +
+                 size_str(s.image_width, s.image_height) + " with 1");
+          }
+        }
       }
       const DepthSpec& d = s.depth;
       if (d.kind == DepthKind::None || !first_time(d.path)) continue;
@@ -197,6 +205,18 @@ Sample Dataset::get(int64_t i, Generator& rng) const {
       }
     }
 
+    for (int64_t f = 0; f < F; ++f) {
+      const std::string& path = s.frames[size_t(f)].instances;
+      if (path.empty()) continue;
+      if (!out.has_moving) {
+        out.moving = Tensor::zeros({F, 1, H, W});
+        out.has_moving = true;
+      }
+      const cv::Mat ids = read_labels(path, "instance map");
+      labels_to_mask(ids.rowRange(0, int(s.crop_height)), W, H, false, s.moving_instances,
+                     out.moving.data() + f * plane);
+    }
+
     const DepthSpec& d = s.depth;
     if (d.kind != DepthKind::None) {
       out.depth_gt = Tensor::zeros({1, d.height, d.width});
@@ -254,6 +274,7 @@ Sample Dataset::get(int64_t i, Generator& rng) const {
       flip_horizontal(out.true_V.data(), F, H, W);
       flip_horizontal(out.true_O.data(), F, H, W);
     }
+    if (out.has_moving) flip_horizontal(out.moving.data(), F, H, W);
     if (out.has_depth)
       flip_horizontal(out.depth_gt.data(), 1, out.depth_gt.size(1), out.depth_gt.size(2));
     out.intrinsics = s.intrinsics.flipped(W);

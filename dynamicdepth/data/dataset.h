@@ -72,6 +72,7 @@ struct FrameSpec {
   std::string image;
   std::string mask;            // empty: none
   std::string true_V, true_O;  // synthetic only; empty: none (always so in the target's slot)
+  std::string instances;       // synthetic only: the 16-bit instance id map; empty: none
 };
 
 struct SampleSpec {
@@ -84,6 +85,7 @@ struct SampleSpec {
   std::string size_source;          // what fixes the expected size, for messages
   DepthSpec depth;
   std::vector<Eigen::Matrix4d> cam_to_world;  // per frame; empty: no ground-truth poses
+  std::vector<int> moving_instances;  // synthetic only: ids of the sequence's instances that move
 };
 
 class Dataset {

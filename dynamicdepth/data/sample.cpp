@@ -67,10 +67,11 @@ Batch collate(const std::vector<Sample>& samples) {
   };
   batch.frames = stack_plain(gather(&Sample::frames), "frames", samples);
   // Share the storage when no sample was jittered (frames_aug aliases frames in every sample).
-  bool any_jitter = false, any_occ = false;
+  bool any_jitter = false, any_occ = false, any_moving = false;
   for (const Sample& s : samples) {
     any_jitter |= s.colour_jittered;
     any_occ |= s.has_true_occlusion;
+    any_moving |= s.has_moving;
   }
   batch.frames_aug =
       any_jitter ? stack_plain(gather(&Sample::frames_aug), "frames_aug", samples) : batch.frames;
@@ -83,6 +84,12 @@ Batch collate(const std::vector<Sample>& samples) {
     }
     batch.true_V = stack_plain(V, "true_V", samples);
     batch.true_O = stack_plain(O, "true_O", samples);
+  }
+  if (any_moving) {
+    std::vector<Tensor> M;
+    for (const Sample& s : samples)
+      M.push_back(s.has_moving ? s.moving : Tensor::zeros(s.masks.shape()));
+    batch.moving = stack_plain(M, "moving", samples);
   }
   for (int s = 0; s < kNumScales; ++s) {
     std::vector<Tensor> K, iK;
@@ -117,6 +124,7 @@ Batch collate(const std::vector<Sample>& samples) {
   }
   batch.has_masks = flags(samples, &Sample::has_masks);
   batch.has_true_occlusion = flags(samples, &Sample::has_true_occlusion);
+  batch.has_moving = flags(samples, &Sample::has_moving);
   batch.has_depth = flags(samples, &Sample::has_depth);
   batch.has_poses = flags(samples, &Sample::has_poses);
   batch.colour_jittered = flags(samples, &Sample::colour_jittered);

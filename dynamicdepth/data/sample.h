@@ -41,6 +41,13 @@ struct Sample {
   Tensor true_V, true_O;
   bool has_true_occlusion = false;
 
+  // Synthetic data only: the pixels of instances that move at some time in their sequence
+  // (tracks.json "moving"), [F, 1, H, W]. Unlike S (semantic classes) it leaves parked cars out;
+  // the evaluation's breakdown uses it to split S, and `dynamic_masks = moving` feeds it to the
+  // method instead of S (a motion segmenter's masks, for the experiment of METHOD_NOTES).
+  Tensor moving;
+  bool has_moving = false;
+
   Tensor depth_gt;  // [1, Hgt, Wgt] metres, 0 = no measurement, at the ground truth's own size
   bool has_depth = false;
 
@@ -72,10 +79,11 @@ struct Batch {
   std::array<Tensor, kNumScales> K, inv_K;       // [B, 4, 4]
   Tensor masks;                                  // [B, F, 1, H, W]
   Tensor true_V, true_O;         // [B, F, 1, H, W] when any sample has them, else undefined
+  Tensor moving;                 // [B, F, 1, H, W] when any sample has it, else undefined
   Tensor gt_poses;               // [B, F, 4, 4] (identity where a sample has none)
   std::vector<Tensor> depth_gt;  // per sample [1, Hgt, Wgt] or undefined (sizes may differ)
   // Per-sample flags as 0/1 floats [B], ready to multiply into per-sample loss terms.
-  Tensor has_masks, has_true_occlusion, has_depth, has_poses;
+  Tensor has_masks, has_true_occlusion, has_moving, has_depth, has_poses;
   Tensor colour_jittered, flipped, static_camera, zero_pose;
   std::vector<std::string> sequence;
   std::vector<int64_t> frame, index;

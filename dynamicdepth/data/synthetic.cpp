@@ -139,6 +139,26 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
     }
     const bool occ = o.true_occlusion && fs::is_directory(dir / "masks", ec);
 
+    // The instances that move: tracks.json's objects with "moving": true (and their "instance"
+    // ids in instance/). Both must be there, or neither is used.
+    std::vector<int> moving;
+    const std::string tpath = (dir / "tracks.json").string();
+    const bool with_moving =
+        o.moving_masks && fs::is_directory(dir / "instance", ec) && fs::is_regular_file(tpath, ec);
+    if (with_moving) {
+      const json tracks = read_json(tpath, "tracks");
+      if (!tracks.contains("objects") || !tracks["objects"].is_array())
+        fail("tracks " + tpath + ": needs an \"objects\" array");
+      for (const json& obj : tracks["objects"]) {
+        if (!obj.contains("instance") || !obj["instance"].is_number_integer() ||
+            !obj.contains("moving") || !obj["moving"].is_boolean()) {
+          fail("tracks " + tpath + ": each object needs an integer \"instance\" and a boolean " +
+               "\"moving\", got " + obj.dump().substr(0, 120));
+        }
+        if (obj["moving"].get<bool>()) moving.push_back(obj["instance"].get<int>());
+      }
+    }
+
     for (int64_t t = 0; t < n; ++t) {
       bool inside = true;
       for (int off : o.offsets) inside = inside && t + off >= 0 && t + off < n;
@@ -161,9 +181,11 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
           f.true_V = (dir / "masks" / ("V_" + side) / frame_png(t)).string();
           f.true_O = (dir / "masks" / ("O_" + side) / frame_png(t)).string();
         }
+        if (with_moving) f.instances = (dir / "instance" / frame_png(t + off)).string();
         s.frames.push_back(f);
         if (o.load_poses) s.cam_to_world.push_back(poses[size_t(t + off)]);
       }
+      s.moving_instances = moving;
       if (o.load_depth) {
         s.depth.kind = DepthKind::Png16;
         s.depth.path = (dir / "depth" / frame_png(t)).string();

@@ -5,6 +5,7 @@
 #include <Eigen/LU>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "data_test_util.h"
 #include "dynamicdepth/data/synthetic.h"
@@ -130,6 +131,27 @@ TEST_CASE("synthetic: the renderer's manifest, split and files", "[synthetic]") 
     }
   }
   for (float x : s.true_V.select(0, 1).to_vector()) REQUIRE(x == 0.f);
+  // Moving: the instance map's pixels whose instance tracks.json marks "moving", a subset of S.
+  REQUIRE(s.has_moving);
+  const nlohmann::json tracks =
+      nlohmann::json::parse(dd_test::read_all(rendered().path() / "seq_000/tracks.json"));
+  std::set<int> moving_ids;
+  for (const auto& obj : tracks["objects"])
+    if (obj["moving"].get<bool>()) moving_ids.insert(obj["instance"].get<int>());
+  int64_t moving = 0;
+  for (int f = 0; f < 3; ++f) {
+    const cv::Mat inst = cv::imread(png("seq_000", "instance", f), cv::IMREAD_UNCHANGED);
+    REQUIRE(inst.type() == CV_16UC1);
+    for (int v = 0; v < 64; ++v) {
+      for (int u = 0; u < 128; ++u) {
+        const bool m = moving_ids.count(inst.at<uint16_t>(v, u)) > 0;
+        REQUIRE(s.moving.at({f, 0, v, u}) == (m ? 1.f : 0.f));
+        if (m) REQUIRE(s.masks.at({f, 0, v, u}) == 1.f);
+        moving += m;
+      }
+    }
+  }
+  CHECK(moving > 0);  // three moving vehicles and two pedestrians at least (rendered())
   // Poses: T_{t -> f} = C_f^-1 C_t from poses.txt.
   REQUIRE(s.has_poses);
   const std::string poses = (rendered().path() / "seq_000/poses.txt").string();
@@ -161,6 +183,66 @@ TEST_CASE("synthetic: resized to another training size, masks from their own fol
   CHECK_FALSE(s.has_depth);
   for (float x : s.masks.to_vector()) REQUIRE(x == 0.f);  // no mask source: zeros
   CHECK(s.K[0].at({0, 0}) == Approx(0.58 * 64));
+}
+
+TEST_CASE("synthetic: moving masks from instance maps and tracks.json", "[synthetic]") {
+  // write_synthetic's car box (columns [4 + k, 12 + k), rows [4, 10)) as instance 7 of each frame.
+  TempDir tmp;
+  dd_test::write_synthetic(tmp.path(), 1, 3, 32, 16);
+  const fs::path seq = tmp.path() / "seq_000";
+  for (int k = 0; k < 3; ++k) {
+    cv::Mat inst(16, 32, CV_16UC1, cv::Scalar(0));
+    inst(cv::Rect(4 + k, 4, 8, 6)).setTo(7);
+    dd_test::write_png(seq / "instance" / dd_test::synth_frame(k), inst);
+  }
+  SyntheticOptions o;
+  o.root = tmp.str();
+  o.width = 32;
+  o.height = 16;
+  o.split = "all";
+  auto moving_pixels = [&](bool flip) {
+    o.augment.enabled = flip;  // a flip and nothing else
+    o.augment.flip_prob = 1;
+    o.augment.colour_prob = o.augment.static_camera_prob = o.augment.zero_pose_prob = 0;
+    dd::Generator rng(0);
+    const Sample s = SyntheticDataset(o).get(0, rng);  // target frame 1
+    REQUIRE(s.has_moving);
+    int64_t n = 0;
+    for (float x : s.moving.to_vector()) n += x == 1.f;
+    // The target's box starts at column 5, or at 31 - 12 = 19 after the flip.
+    CHECK(s.moving.at({1, 0, 4, flip ? 19 : 5}) == float(n > 0));
+    return n;
+  };
+  auto write_tracks = [&](const std::string& object) {
+    dd_test::write_text(seq / "tracks.json", "{\"objects\": [" + object + "]}");
+  };
+  write_tracks("{\"instance\": 7, \"moving\": true}");
+  CHECK(moving_pixels(false) == 3 * 48);  // the 8x6 box in each of the three frames
+  CHECK(moving_pixels(true) == 3 * 48);
+  write_tracks("{\"instance\": 7, \"moving\": false}");  // a parked car: in S, not moving
+  CHECK(moving_pixels(false) == 0);
+  // Without tracks.json (or with moving_masks off) there is no moving mask at all.
+  fs::remove(seq / "tracks.json");
+  {
+    dd::Generator rng(0);
+    CHECK_FALSE(SyntheticDataset(o).get(0, rng).has_moving);
+  }
+  // Broken tracks and instance maps are refused at open, naming the file.
+  write_tracks("{\"instance\": 7}");
+  CHECK_THROWS_WITH(SyntheticDataset(o),
+                    Catch::Contains("tracks " + (seq / "tracks.json").string()) &&
+                        Catch::Contains("boolean \"moving\""));
+  dd_test::write_text(seq / "tracks.json", "{\"objects\": [");
+  CHECK_THROWS_WITH(
+      SyntheticDataset(o),
+      Catch::Contains("tracks " + (seq / "tracks.json").string() + ": not valid JSON"));
+  write_tracks("{\"instance\": 7, \"moving\": true}");
+  dd_test::write_png(seq / "instance" / dd_test::synth_frame(2), cv::Mat(16, 31, CV_16UC1));
+  CHECK_THROWS_WITH(SyntheticDataset(o), "synthetic: instance map " +
+                                             (seq / "instance/000002.png").string() +
+                                             ": is 31x16 with 1 channels, expected 32x16 with 1");
+  o.moving_masks = false;
+  CHECK(SyntheticDataset(o).size() == 1);
 }
 
 TEST_CASE("synthetic: bad layouts fail at open with the file named", "[synthetic][errors]") {

@@ -91,6 +91,31 @@ TEST_CASE("breakdown: pixels are pooled over images, invalid GT and masks at ano
   CHECK(find(rows, "5-10 m").abs_rel == Approx(0.125));
 }
 
+TEST_CASE("breakdown: a moving mask splits the dynamic pixels into moving and still ones",
+          "[breakdown]") {
+  // The 1x4 image of the first case; S_t = pixels 1 and 2, and only pixel 2 moves (pixel 1 is a
+  // parked car), so "dyn moving" is pixel 2 alone (Abs Rel 0.5, ln 0.5) and "dyn still" pixel 1
+  // (0.5, ln 1.5). The moving mask of pixel 3 lies outside S_t and counts in neither.
+  ddd::ErrorBreakdown b(no_scaling());
+  b.add(row_of({4, 12, 15, 60}), row_of({4, 8, 30, 60}), row_of({0, 1, 1, 0}),
+        row_of({0, 0, 1, 1}));
+  const auto rows = b.rows();
+  REQUIRE(rows.size() == 10);
+  CHECK(rows[8].name == "dyn moving");
+  CHECK(rows[9].name == "dyn still");
+  CHECK(rows[8].pixels == 1);
+  CHECK(rows[8].share == Approx(0.25));
+  CHECK(rows[8].log_ratio == Approx(std::log(0.5)));
+  CHECK(rows[9].pixels == 1);
+  CHECK(rows[9].log_ratio == Approx(std::log(1.5)));
+  // moving + still = dynamic.
+  CHECK(rows[8].contribution + rows[9].contribution == Approx(find(rows, "dynamic").contribution));
+  // Without S_t the moving mask is ignored: no static / dynamic rows and no split.
+  ddd::ErrorBreakdown c(no_scaling());
+  c.add(row_of({4, 12}), row_of({4, 8}), Tensor(), row_of({1, 1}));
+  CHECK(c.rows().size() == 6);
+}
+
 TEST_CASE("breakdown: without any mask there are no static / dynamic rows", "[breakdown]") {
   ddd::ErrorBreakdown b(no_scaling(), {0, 10, 80});
   b.add(row_of({2, 30}), row_of({4, 20}));
