@@ -42,9 +42,8 @@ struct Sample {
   bool has_true_occlusion = false;
 
   // Synthetic data only: the pixels of instances that move at some time in their sequence
-  // (tracks.json "moving"), [F, 1, H, W]. Unlike S (semantic classes) it leaves parked cars out;
-  // the evaluation's breakdown uses it to split S, and `dynamic_masks = moving` feeds it to the
-  // method instead of S (a motion segmenter's masks, for the experiment of METHOD_NOTES).
+  // (tracks.json "moving"), [F, 1, H, W]. Unlike S (semantic classes) it leaves parked cars and
+  // standing people out; the evaluation's breakdown uses it to split S into moving and still.
   Tensor moving;
   bool has_moving = false;
 
