@@ -110,6 +110,24 @@ std::vector<BreakdownRow> ErrorBreakdown::rows() const {
   return out;
 }
 
+void ModelBreakdown::add_batch(const data::Batch& batch, const Tensor& depth,
+                               const Tensor& depth_prior) {
+  final_depth.add_batch(batch, depth);
+  prior.add_batch(batch, depth_prior);
+}
+
+std::string ModelBreakdown::tables(TableFormat format) const {
+  return format_breakdown(
+             "Where the error is, D_t (pixels pooled over images):", final_depth.rows(), format) +
+         "\n" +
+         format_breakdown("Where the error is, D^pr (pixels pooled over images):", prior.rows(),
+                          format);
+}
+
+std::string ModelBreakdown::json() const {
+  return breakdown_json({{"final", final_depth.rows()}, {"prior", prior.rows()}});
+}
+
 std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
                              TableFormat format) {
   std::string out = title + "\n";

@@ -61,6 +61,16 @@ class ErrorBreakdown {
   bool any_mask_ = false, any_moving_ = false;
 };
 
+// The breakdown of both depths of a model, D_t ("final") and D^pr ("prior"), from the same batches.
+struct ModelBreakdown {
+  ErrorBreakdown final_depth, prior;
+  explicit ModelBreakdown(const EvalOptions& options) : final_depth(options), prior(options) {}
+  // depth, depth_prior [B, 1, h, w] (Prediction::depth, Prediction::depth_prior).
+  void add_batch(const data::Batch& batch, const Tensor& depth, const Tensor& depth_prior);
+  std::string tables(TableFormat format) const;  // D_t's table, then D^pr's
+  std::string json() const;                      // breakdown_json of {"final", "prior"}
+};
+
 // A table with one row per BreakdownRow (four decimals), headed by `title`.
 std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
                              TableFormat format);

@@ -13,6 +13,7 @@
 
 #include "core/file_io.h"
 #include "core/progress.h"
+#include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/report.h"
 #include "dynamicdepth/synth/synth.h"
@@ -118,9 +119,15 @@ Command add_demo(CLI::App& app) {
     const auto test_set = open_dataset(config, "test", false);
     std::printf("[demo] evaluating on the synthetic test split (%lld samples)\n",
                 static_cast<long long>(test_set->size()));
+    // Panels, and where the error is (breakdown.h: depth ranges, static / moving / still).
+    const auto synth_panels = panel_writer(a->out + "/panels", "synth", 4, synth_eval);
+    ModelBreakdown breakdown(synth_eval);
     const ModelEvaluation se =
         evaluate_model(model, *test_set, synth_eval, test_set->size(), config.batch_size, true,
-                       panel_writer(a->out + "/panels", "synth", 4, synth_eval));
+                       [&](const data::Batch& batch, const Prediction& p) {
+                         synth_panels(batch, p);
+                         breakdown.add_batch(batch, p.depth, p.depth_prior);
+                       });
     const auto synth_rows = standard_rows(se.final_depth, se.prior, se.baseline);
 
     // 4. The real KITTI frames: copied with their licence, fitted without their depth.
@@ -159,11 +166,13 @@ Command add_demo(CLI::App& app) {
     j["kitti_prior_abs_rel"] = ke.prior.all.abs_rel;
     j["kitti_baseline_abs_rel"] = ke.baseline.all.abs_rel;
     j["kitti"] = nlohmann::ordered_json::parse(report_json(kitti_rows));
+    j["breakdown"] = nlohmann::ordered_json::parse(breakdown.json());
     j["seconds"] = seconds;
     j["config"] = nlohmann::ordered_json::parse(config_to_json(config));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
     const std::string tables =
         "## Synthetic street, test split\n\n" + format_report(synth_rows, TableFormat::Markdown) +
+        "\n" + breakdown.tables(TableFormat::Markdown) +
         "\n## KITTI drive 0023, 7 frames fitted without depth (Garg crop)\n\n" +
         format_report(kitti_rows, TableFormat::Markdown);
     write_file_atomic(a->out + "/tables.md", tables);
@@ -172,8 +181,9 @@ Command add_demo(CLI::App& app) {
       if (fs::exists(from))
         fs::copy_file(from, fs::path(a->out) / curve, fs::copy_options::overwrite_existing);
     }
-    std::printf("\nSynthetic street, test split:\n%s",
-                format_report(synth_rows, TableFormat::Text).c_str());
+    std::printf("\nSynthetic street, test split:\n%s\n%s",
+                format_report(synth_rows, TableFormat::Text).c_str(),
+                breakdown.tables(TableFormat::Text).c_str());
     std::printf("\nKITTI (7 real frames, fitted without depth, scored against LiDAR):\n%s",
                 format_report(kitti_rows, TableFormat::Text).c_str());
     std::printf(

@@ -46,12 +46,11 @@ Command add_eval(CLI::App& app) {
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
     // Optional: where the error is (breakdown.h), from the same predictions as the tables.
-    dynamicdepth::ErrorBreakdown final_breakdown(eo), prior_breakdown(eo);
+    dynamicdepth::ModelBreakdown breakdown(eo);
     std::function<void(const data::Batch&, const dynamicdepth::Prediction&)> on_batch;
     if (a->breakdown) {
       on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
-        final_breakdown.add_batch(batch, p.depth);
-        prior_breakdown.add_batch(batch, p.depth_prior);
+        breakdown.add_batch(batch, p.depth, p.depth_prior);
       };
     }
     const dynamicdepth::ModelEvaluation e = dynamicdepth::evaluate_model(
@@ -61,17 +60,9 @@ Command add_eval(CLI::App& app) {
     std::string markdown = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
     std::filesystem::create_directories(a->out);
     if (a->breakdown) {
-      const auto fr = final_breakdown.rows(), pr = prior_breakdown.rows();
-      const char* title_final = "Where the error is, D_t (pixels pooled over images):";
-      const char* title_prior = "Where the error is, D^pr (pixels pooled over images):";
-      for (const auto fmt :
-           {dynamicdepth::TableFormat::Text, dynamicdepth::TableFormat::Markdown}) {
-        (fmt == dynamicdepth::TableFormat::Text ? text : markdown) +=
-            "\n" + dynamicdepth::format_breakdown(title_final, fr, fmt) + "\n" +
-            dynamicdepth::format_breakdown(title_prior, pr, fmt);
-      }
-      write_file_atomic(a->out + "/breakdown.json",
-                        dynamicdepth::breakdown_json({{"final", fr}, {"prior", pr}}));
+      text += "\n" + breakdown.tables(dynamicdepth::TableFormat::Text);
+      markdown += "\n" + breakdown.tables(dynamicdepth::TableFormat::Markdown);
+      write_file_atomic(a->out + "/breakdown.json", breakdown.json());
     }
     std::printf("%s", text.c_str());
     dynamicdepth::write_report_json(a->out + "/metrics.json", rows);

@@ -116,6 +116,42 @@ TEST_CASE("breakdown: a moving mask splits the dynamic pixels into moving and st
   CHECK(c.rows().size() == 6);
 }
 
+TEST_CASE("breakdown: a batch's target masks and moving masks, for both depths", "[breakdown]") {
+  // One sample with frames {t-1, t}: the target's S and moving mask are the first case's; frame
+  // t-1's are all ones and must not be read. D^pr is exact, D_t the first case's prediction.
+  dd::data::Batch batch;
+  batch.size = 1;
+  batch.offsets = {-1, 0};
+  batch.target = 1;
+  batch.masks = Tensor::from_vector({1, 1, 1, 1, 0, 1, 1, 0}, {1, 2, 1, 1, 4});
+  batch.moving = Tensor::from_vector({1, 1, 1, 1, 0, 0, 1, 1}, {1, 2, 1, 1, 4});
+  batch.has_masks = Tensor::ones({1});
+  batch.has_moving = Tensor::ones({1});
+  batch.has_depth = Tensor::ones({1});
+  batch.depth_gt = {row_of({4, 8, 30, 60})};
+  ddd::ModelBreakdown b(no_scaling());
+  b.add_batch(batch, Tensor::from_vector({4, 12, 15, 60}, {1, 1, 1, 4}),
+              Tensor::from_vector({4, 8, 30, 60}, {1, 1, 1, 4}));
+  const auto rows = b.final_depth.rows();
+  CHECK(find(rows, "dynamic").pixels == 2);
+  CHECK(find(rows, "dyn moving").pixels == 1);
+  CHECK(find(rows, "dyn moving").log_ratio == Approx(std::log(0.5)));  // pixel 2
+  CHECK(find(rows, "dyn still").log_ratio == Approx(std::log(1.5)));   // pixel 1
+  CHECK(find(b.prior.rows(), "all").abs_rel == 0.0);
+  const auto j = nlohmann::json::parse(b.json());
+  CHECK(j["final"]["dyn still"]["abs_rel"].get<double>() == Approx(0.5));
+  CHECK(j["prior"]["dyn moving"]["pixels"].get<int>() == 1);
+  const std::string md = b.tables(ddd::TableFormat::Markdown);
+  CHECK_THAT(md, Catch::Contains("D_t") && Catch::Contains("D^pr") &&
+                     Catch::Contains("| dyn moving | 0.2500 | 0.5000 | 0.1250 | -0.6931 | 1 |"));
+  // Without has_moving the split is left out.
+  batch.has_moving = Tensor::zeros({1});
+  ddd::ModelBreakdown c(no_scaling());
+  c.add_batch(batch, Tensor::from_vector({4, 12, 15, 60}, {1, 1, 1, 4}),
+              Tensor::from_vector({4, 8, 30, 60}, {1, 1, 1, 4}));
+  CHECK(c.final_depth.rows().size() == 8);
+}
+
 TEST_CASE("breakdown: without any mask there are no static / dynamic rows", "[breakdown]") {
   ddd::ErrorBreakdown b(no_scaling(), {0, 10, 80});
   b.add(row_of({2, 30}), row_of({4, 20}));
