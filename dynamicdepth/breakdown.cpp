@@ -77,7 +77,7 @@ void ErrorBreakdown::add_batch(const data::Batch& batch, const Tensor& pred_dept
       batch, pred_depth, "ErrorBreakdown",
       [this, &batch](int64_t b, const Tensor& pred, const Tensor& gt, const Tensor& mask) {
         Tensor moving;
-        if (batch.moving.defined() && batch.has_moving.at({b}) > 0.5f)
+        if (batch.moving.defined() && batch.has_moving.defined() && batch.has_moving.at({b}) > 0.5f)
           moving = batch.moving.select(0, b).select(0, batch.target);  // [1, H, W]
         add(pred, gt, mask, moving);
       });
