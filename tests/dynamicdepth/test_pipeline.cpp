@@ -2,30 +2,30 @@
 // warped source must match the target far better than with wrong depths. This is what training
 // relies on: if it failed, the networks could not learn depth from the photometric loss.
 #include <catch2/catch.hpp>
-#include <filesystem>
 
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "data/data_test_util.h"
 #include "dynamicdepth/data/synthetic.h"
 #include "dynamicdepth/losses.h"
 #include "dynamicdepth/synth/synth.h"
 
 using namespace dd;
 using namespace dd::dynamicdepth;
-namespace fs = std::filesystem;
 
 TEST_CASE("true depth and pose give the lowest photometric error", "[pipeline]") {
-  const std::string dir = (fs::temp_directory_path() / "dd_test_pipeline_street").string();
-  if (!fs::exists(dir + "/manifest.json")) {
-    synth::SynthOptions o;
-    o.out_dir = dir;
-    o.sequences = 1;
-    o.frames = 4;
-    o.width = 192;
-    o.height = 64;
-    o.seed = 11;
-    synth::render_dataset(o);
-  }
+  // Rendered afresh into this process's own folder (removed at exit): a folder kept from an
+  // earlier run could hold an older renderer's frames.
+  const dd_test::TempDir tmp;
+  const std::string dir = tmp.str();
+  synth::SynthOptions o;
+  o.out_dir = dir;
+  o.sequences = 1;
+  o.frames = 4;
+  o.width = 192;
+  o.height = 64;
+  o.seed = 11;
+  synth::render_dataset(o);
   data::SyntheticOptions so;
   so.root = dir;
   so.split = "all";
