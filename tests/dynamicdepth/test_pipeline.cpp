@@ -8,7 +8,7 @@
 #include "data/data_test_util.h"
 #include "dynamicdepth/data/synthetic.h"
 #include "dynamicdepth/losses.h"
-#include "dynamicdepth/synth/synth.h"
+#include "street_util.h"
 
 using namespace dd;
 using namespace dd::dynamicdepth;
@@ -18,14 +18,7 @@ TEST_CASE("true depth and pose give the lowest photometric error", "[pipeline]")
   // earlier run could hold an older renderer's frames.
   const dd_test::TempDir tmp;
   const std::string dir = tmp.str();
-  synth::SynthOptions o;
-  o.out_dir = dir;
-  o.sequences = 1;
-  o.frames = 4;
-  o.width = 192;
-  o.height = 64;
-  o.seed = 11;
-  synth::render_dataset(o);
+  dd_test::render_street(dir, 1, 4, 192, 64, 11);
   data::SyntheticOptions so;
   so.root = dir;
   so.split = "all";

@@ -13,8 +13,8 @@
 
 #include "data/data_test_util.h"
 #include "dynamicdepth/data/loader.h"
-#include "dynamicdepth/synth/synth.h"
 #include "dynamicdepth/trainer.h"
+#include "street_util.h"
 
 using namespace dd;
 using namespace dd::dynamicdepth;
@@ -29,14 +29,7 @@ const std::string& tiny_street() {
   static const dd_test::TempDir root;
   static const std::string dir = [] {
     const std::string d = (root.path() / "street").string();
-    synth::SynthOptions o;
-    o.out_dir = d;
-    o.sequences = 3;
-    o.frames = 6;
-    o.width = 96;
-    o.height = 64;
-    o.seed = 5;
-    synth::render_dataset(o);
+    dd_test::render_street(d, 3, 6, 96, 64, 5);
     return d;
   }();
   return dir;
