@@ -16,6 +16,12 @@ std::string range_name(double lo, double hi) {
   return buf;
 }
 
+std::string band_name(double lo, double hi) {
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "cols %g-%g%%", 100 * lo, 100 * hi);
+  return buf;
+}
+
 std::string fixed4(double v) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.4f", v);
@@ -24,14 +30,22 @@ std::string fixed4(double v) {
 
 }  // namespace
 
-ErrorBreakdown::ErrorBreakdown(EvalOptions options, std::vector<double> depth_edges)
-    : options_(options), edges_(std::move(depth_edges)) {
+ErrorBreakdown::ErrorBreakdown(EvalOptions options, std::vector<double> depth_edges,
+                               std::vector<double> column_edges)
+    : options_(options), edges_(std::move(depth_edges)), column_edges_(std::move(column_edges)) {
   DD_CHECK(edges_.size() >= 2, "ErrorBreakdown: need at least two depth edges, got ",
            edges_.size());
   for (size_t k = 1; k < edges_.size(); ++k)
     DD_CHECK(edges_[k] > edges_[k - 1], "ErrorBreakdown: depth edges must increase, got ",
              edges_[k - 1], " then ", edges_[k]);
   ranges_.resize(edges_.size() - 1);
+  DD_CHECK(column_edges_.size() >= 2 && column_edges_.front() == 0 && column_edges_.back() == 1,
+           "ErrorBreakdown: column edges must run from 0 to 1 (fractions of the width)");
+  for (size_t k = 1; k < column_edges_.size(); ++k)
+    DD_CHECK(column_edges_[k] > column_edges_[k - 1],
+             "ErrorBreakdown: column edges must increase, got ", column_edges_[k - 1], " then ",
+             column_edges_[k]);
+  columns_.resize(column_edges_.size() - 1);
 }
 
 void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
@@ -47,6 +61,12 @@ void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
   const float* pred = a.depth.data();
   const float* valid = a.valid.data();
   const float* g = gt.data();
+  // The band of each column, from its centre's fraction of the width.
+  std::vector<size_t> band(size_t(W), 0);
+  for (int64_t c = 0; c < W; ++c) {
+    const double f = (double(c) + 0.5) / double(W);
+    while (band[c] + 2 < column_edges_.size() && f >= column_edges_[band[c] + 1]) ++band[c];
+  }
   for (int64_t i = 0; i < H * W; ++i) {
     if (valid[i] == 0.f) continue;
     const double e = std::abs(double(pred[i]) - g[i]) / g[i];
@@ -65,6 +85,7 @@ void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
         break;
       }
     }
+    add_to(columns_[band[size_t(i % W)]]);
     if (!mask.defined()) continue;
     const bool dynamic = mask.data()[i] > 0.5f;
     add_to(dynamic ? dynamic_ : static_);
@@ -99,6 +120,8 @@ std::vector<BreakdownRow> ErrorBreakdown::rows() const {
   };
   row("all", all_);
   for (size_t k = 0; k < ranges_.size(); ++k) row(range_name(edges_[k], edges_[k + 1]), ranges_[k]);
+  for (size_t k = 0; k < columns_.size(); ++k)
+    row(band_name(column_edges_[k], column_edges_[k + 1]), columns_[k]);
   if (any_mask_) {
     row("static", static_);
     row("dynamic", dynamic_);
@@ -134,8 +157,8 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
   const bool md = format == TableFormat::Markdown;
   out += md ? "\n| pixels | share | Abs Rel | contribution | mean ln(pred/gt) | count |\n"
               "|---|---:|---:|---:|---:|---:|\n"
-            : "pixels     |  share | Abs Rel | contrib | ln(pred/gt) |    count\n"
-              "-------------------------------------------------------------------\n";
+            : "pixels       |  share | Abs Rel | contrib | ln(pred/gt) |    count\n"
+              "---------------------------------------------------------------------\n";
   for (const BreakdownRow& r : rows) {
     char line[160];
     if (md) {
@@ -143,7 +166,7 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
                     fixed4(r.share).c_str(), fixed4(r.abs_rel).c_str(),
                     fixed4(r.contribution).c_str(), r.log_ratio, static_cast<long long>(r.pixels));
     } else {
-      std::snprintf(line, sizeof line, "%-10s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
+      std::snprintf(line, sizeof line, "%-12s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
                     r.name.c_str(), r.share, r.abs_rel, r.contribution, r.log_ratio,
                     static_cast<long long>(r.pixels));
     }

@@ -1,4 +1,5 @@
-// Where a model's depth error is: Abs Rel by true-depth range and by static / dynamic pixels.
+// Where a model's depth error is: Abs Rel by true-depth range, by band of image columns, and by
+// static / dynamic pixels.
 //
 // The paper's tables average each metric per image; that says how good a model is but not which
 // pixels make it so. Here every valid pixel of every image is pooled after the same alignment as
@@ -7,9 +8,12 @@
 //   abs_rel    = mean over its pixels of |pred - gt| / gt
 //   log_ratio  = mean over its pixels of ln(pred / gt): < 0 too near, > 0 too far
 //   contribution = share * abs_rel
-// so that the contributions of a partition (the depth ranges; static + dynamic) add up to the
+// so that the contributions of a partition (the depth ranges; the column bands; static + dynamic)
+// add up to the
 // pooled Abs Rel of all pixels (the "all" row), and those of "dyn moving" + "dyn still" add up to
-// the "dynamic" row's. The pooled Abs Rel differs from the tables' per-image mean.
+// the "dynamic" row's. The column bands say whether the error sits at the image's sides, where
+// forward motion carries near scenery out of view (and where the street's parked cars are). The
+// pooled Abs Rel differs from the tables' per-image mean.
 #pragma once
 
 #include <cstdint>
@@ -23,7 +27,8 @@
 namespace dd::dynamicdepth {
 
 struct BreakdownRow {
-  std::string name;  // "all", "0-5 m", ..., "static", "dynamic", "dyn moving", "dyn still"
+  // "all", "0-5 m", ..., "cols 0-30%", ..., "static", "dynamic", "dyn moving", "dyn still"
+  std::string name;
   int64_t pixels = 0;
   double share = 0, abs_rel = 0, log_ratio = 0, contribution = 0;
 };
@@ -31,9 +36,12 @@ struct BreakdownRow {
 class ErrorBreakdown {
  public:
   // depth_edges: increasing range bounds in metres; a pixel with edges[k] < gt <= edges[k+1] is in
-  // range k. The defaults cover the evaluation's (1e-3, 80] m.
+  // range k. The defaults cover the evaluation's (1e-3, 80] m. column_edges: increasing fractions
+  // of the width from 0 to 1; the pixel of column c (of W) is in band k when
+  // edges[k] <= (c + 0.5) / W < edges[k+1]. The defaults: left 30 %, middle 40 %, right 30 %.
   explicit ErrorBreakdown(EvalOptions options = {},
-                          std::vector<double> depth_edges = {0, 5, 10, 20, 40, 80});
+                          std::vector<double> depth_edges = {0, 5, 10, 20, 40, 80},
+                          std::vector<double> column_edges = {0, 0.3, 0.7, 1});
 
   // One image: pred_depth [1, h, w] > 0, gt_depth [1, H, W] (0 = none), dynamic_mask S_t at any
   // size or undefined (then its pixels count as neither static nor dynamic). moving_mask (any
@@ -45,8 +53,8 @@ class ErrorBreakdown {
   // gives the moving mask. pred_depth [B, 1, h, w].
   void add_batch(const data::Batch& batch, const Tensor& pred_depth);
 
-  // "all", then one row per depth range, then "static" and "dynamic" (when any image had a mask),
-  // then "dyn moving" and "dyn still" (when any had a moving mask too).
+  // "all", then one row per depth range, one per column band, then "static" and "dynamic" (when any
+  // image had a mask), then "dyn moving" and "dyn still" (when any had a moving mask too).
   std::vector<BreakdownRow> rows() const;
 
  private:
@@ -55,9 +63,9 @@ class ErrorBreakdown {
     double abs_rel = 0, log_ratio = 0;
   };
   EvalOptions options_;
-  std::vector<double> edges_;
+  std::vector<double> edges_, column_edges_;
   Sum all_, static_, dynamic_, moving_, still_;
-  std::vector<Sum> ranges_;
+  std::vector<Sum> ranges_, columns_;
   bool any_mask_ = false, any_moving_ = false;
 };
 

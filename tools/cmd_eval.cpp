@@ -31,10 +31,10 @@ Command add_eval(CLI::App& app) {
                  "crop and depth cap: auto (by data set), kitti (Garg crop), cityscapes, none")
       ->capture_default_str();
   app.add_option("--max-samples", a->max_samples, "evaluate at most this many samples");
-  app.add_flag(
-      "--breakdown", a->breakdown,
-      "also Abs Rel by true-depth range and static / dynamic pixels, the dynamic ones split into "
-      "moving and still on synthetic data (breakdown.json)");
+  app.add_flag("--breakdown", a->breakdown,
+               "also Abs Rel by true-depth range, by band of image columns (left 30 %, middle, "
+               "right 30 %) and static / dynamic pixels, the dynamic ones split into "
+               "moving and still on synthetic data (breakdown.json)");
   app.add_option("--out", a->out, "folder for metrics.json and tables.md")->capture_default_str();
   return [a]() {
     dynamicdepth::Config config = dynamicdepth::checkpoint_config(a->checkpoint);

@@ -38,7 +38,7 @@ TEST_CASE("breakdown: a 1x4 image by hand", "[breakdown]") {
   ddd::ErrorBreakdown b(no_scaling());
   b.add(row_of({4, 12, 15, 60}), row_of({4, 8, 30, 60}), row_of({0, 1, 1, 0}));
   const auto rows = b.rows();
-  REQUIRE(rows.size() == 8);  // all, five depth ranges, static, dynamic
+  REQUIRE(rows.size() == 11);  // all, five depth ranges, three column bands, static, dynamic
   CHECK(rows[0].name == "all");
   CHECK(rows[1].name == "0-5 m");
   CHECK(rows[5].name == "40-80 m");
@@ -100,20 +100,21 @@ TEST_CASE("breakdown: a moving mask splits the dynamic pixels into moving and st
   b.add(row_of({4, 12, 15, 60}), row_of({4, 8, 30, 60}), row_of({0, 1, 1, 0}),
         row_of({0, 0, 1, 1}));
   const auto rows = b.rows();
-  REQUIRE(rows.size() == 10);
-  CHECK(rows[8].name == "dyn moving");
-  CHECK(rows[9].name == "dyn still");
-  CHECK(rows[8].pixels == 1);
-  CHECK(rows[8].share == Approx(0.25));
-  CHECK(rows[8].log_ratio == Approx(std::log(0.5)));
-  CHECK(rows[9].pixels == 1);
-  CHECK(rows[9].log_ratio == Approx(std::log(1.5)));
+  REQUIRE(rows.size() == 13);
+  CHECK(rows[11].name == "dyn moving");
+  CHECK(rows[12].name == "dyn still");
+  CHECK(rows[11].pixels == 1);
+  CHECK(rows[11].share == Approx(0.25));
+  CHECK(rows[11].log_ratio == Approx(std::log(0.5)));
+  CHECK(rows[12].pixels == 1);
+  CHECK(rows[12].log_ratio == Approx(std::log(1.5)));
   // moving + still = dynamic.
-  CHECK(rows[8].contribution + rows[9].contribution == Approx(find(rows, "dynamic").contribution));
+  CHECK(rows[11].contribution + rows[12].contribution ==
+        Approx(find(rows, "dynamic").contribution));
   // Without S_t the moving mask is ignored: no static / dynamic rows and no split.
   ddd::ErrorBreakdown c(no_scaling());
   c.add(row_of({4, 12}), row_of({4, 8}), Tensor(), row_of({1, 1}));
-  CHECK(c.rows().size() == 6);
+  CHECK(c.rows().size() == 9);
 }
 
 TEST_CASE("breakdown: a batch's target masks and moving masks, for both depths", "[breakdown]") {
@@ -149,24 +150,56 @@ TEST_CASE("breakdown: a batch's target masks and moving masks, for both depths",
   ddd::ModelBreakdown c(no_scaling());
   c.add_batch(batch, Tensor::from_vector({4, 12, 15, 60}, {1, 1, 1, 4}),
               Tensor::from_vector({4, 8, 30, 60}, {1, 1, 1, 4}));
-  CHECK(c.final_depth.rows().size() == 8);
+  CHECK(c.final_depth.rows().size() == 11);
 }
 
 TEST_CASE("breakdown: without any mask there are no static / dynamic rows", "[breakdown]") {
   ddd::ErrorBreakdown b(no_scaling(), {0, 10, 80});
   b.add(row_of({2, 30}), row_of({4, 20}));
   const auto rows = b.rows();
-  REQUIRE(rows.size() == 3);
+  REQUIRE(rows.size() == 6);  // all, two ranges, three column bands
   CHECK(rows[1].name == "0-10 m");
   CHECK(rows[1].abs_rel == Approx(0.5));
   CHECK(rows[1].log_ratio == Approx(std::log(0.5)));
   CHECK(rows[2].abs_rel == Approx(0.5));
 }
 
+TEST_CASE("breakdown: column bands split the image by the centre of each column", "[breakdown]") {
+  // A 1x10 image, the default bands: column centres 0.05 .. 0.95 of the width put columns 0-2 on
+  // the left (< 0.3), 3-6 in the middle, 7-9 on the right. GT 10 m everywhere; the prediction is
+  // 15 m in columns 0 and 9 (Abs Rel 0.5) and exact elsewhere, so the left and right bands each
+  // have Abs Rel 0.5 / 3 over 3 pixels and the middle 0; the bands' contributions add to "all".
+  ddd::ErrorBreakdown b(no_scaling());
+  b.add(row_of({15, 10, 10, 10, 10, 10, 10, 10, 10, 15}), row_of(std::vector<float>(10, 10.f)));
+  const auto rows = b.rows();
+  const auto& left = find(rows, "cols 0-30%");
+  const auto& mid = find(rows, "cols 30-70%");
+  const auto& right = find(rows, "cols 70-100%");
+  CHECK(left.pixels == 3);
+  CHECK(mid.pixels == 4);
+  CHECK(right.pixels == 3);
+  CHECK(left.abs_rel == Approx(0.5 / 3));
+  CHECK(mid.abs_rel == 0.0);
+  CHECK(right.log_ratio == Approx(std::log(1.5) / 3));
+  CHECK(left.contribution + mid.contribution + right.contribution ==
+        Approx(find(rows, "all").abs_rel));  // 0.1 = 2 x 0.5 / 10
+  CHECK(find(rows, "all").abs_rel == Approx(0.1));
+  // Two halves instead: columns 0-4 and 5-9.
+  ddd::ErrorBreakdown h(no_scaling(), {0, 80}, {0, 0.5, 1});
+  h.add(row_of({15, 10, 10, 10, 10, 10, 10, 10, 10, 10}), row_of(std::vector<float>(10, 10.f)));
+  CHECK(find(h.rows(), "cols 0-50%").abs_rel == Approx(0.1));
+  CHECK(find(h.rows(), "cols 50-100%").pixels == 5);
+  CHECK(find(h.rows(), "cols 50-100%").abs_rel == 0.0);
+}
+
 TEST_CASE("breakdown: depth edges must increase", "[breakdown]") {
   CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {0, 10, 10}),
                     Catch::Contains("must increase"));
   CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {5}), Catch::Contains("two"));
+  CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {0, 80}, {0, 0.5}),
+                    Catch::Contains("from 0 to 1"));
+  CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {0, 80}, {0, 0.6, 0.4, 1}),
+                    Catch::Contains("column edges must increase"));
 }
 
 TEST_CASE("breakdown: JSON and tables carry every row", "[breakdown]") {
