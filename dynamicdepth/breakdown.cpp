@@ -48,6 +48,14 @@ ErrorBreakdown::ErrorBreakdown(EvalOptions options, std::vector<double> depth_ed
   columns_.resize(column_edges_.size() - 1);
 }
 
+void ErrorBreakdown::restrict_to_columns(double lo, double hi) {
+  DD_CHECK(lo >= 0 && hi <= 1 && lo < hi,
+           "ErrorBreakdown: a column window needs 0 <= lo < hi <= 1, got ", lo, " and ", hi);
+  DD_CHECK(all_.n == 0, "ErrorBreakdown: restrict_to_columns must come before add()");
+  window_lo_ = lo;
+  window_hi_ = hi;
+}
+
 void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
                          const Tensor& dynamic_mask, const Tensor& moving_mask) {
   const AlignedPrediction a = align_prediction(pred_depth, gt_depth, options_);
@@ -61,14 +69,16 @@ void ErrorBreakdown::add(const Tensor& pred_depth, const Tensor& gt_depth,
   const float* pred = a.depth.data();
   const float* valid = a.valid.data();
   const float* g = gt.data();
-  // The band of each column, from its centre's fraction of the width.
+  // The band of each column, from its centre's fraction of the width; whether it is in the window.
   std::vector<size_t> band(size_t(W), 0);
+  std::vector<char> in_window(size_t(W), 0);
   for (int64_t c = 0; c < W; ++c) {
     const double f = (double(c) + 0.5) / double(W);
     while (band[c] + 2 < column_edges_.size() && f >= column_edges_[band[c] + 1]) ++band[c];
+    in_window[c] = f >= window_lo_ && f < window_hi_;
   }
   for (int64_t i = 0; i < H * W; ++i) {
-    if (valid[i] == 0.f) continue;
+    if (valid[i] == 0.f || !in_window[size_t(i % W)]) continue;
     const double e = std::abs(double(pred[i]) - g[i]) / g[i];
     const double l = std::log(double(pred[i]) / g[i]);
     auto add_to = [&](Sum& s) {
@@ -133,6 +143,12 @@ std::vector<BreakdownRow> ErrorBreakdown::rows() const {
   return out;
 }
 
+void ModelBreakdown::restrict_to_columns(double lo, double hi) {
+  final_depth.restrict_to_columns(lo, hi);
+  prior.restrict_to_columns(lo, hi);
+  scope = band_name(lo, hi);
+}
+
 void ModelBreakdown::add_batch(const data::Batch& batch, const Tensor& depth,
                                const Tensor& depth_prior) {
   final_depth.add_batch(batch, depth);
@@ -140,15 +156,31 @@ void ModelBreakdown::add_batch(const data::Batch& batch, const Tensor& depth,
 }
 
 std::string ModelBreakdown::tables(TableFormat format) const {
-  return format_breakdown(
-             "Where the error is, D_t (pixels pooled over images):", final_depth.rows(), format) +
+  const std::string where = scope.empty() ? "" : ", " + scope + " only";
+  return format_breakdown("Where the error is, D_t" + where + " (pixels pooled over images):",
+                          final_depth.rows(), format) +
          "\n" +
-         format_breakdown("Where the error is, D^pr (pixels pooled over images):", prior.rows(),
-                          format);
+         format_breakdown("Where the error is, D^pr" + where + " (pixels pooled over images):",
+                          prior.rows(), format);
+}
+
+std::vector<NamedBreakdown> ModelBreakdown::sets() const {
+  const std::string suffix = scope.empty() ? "" : " " + scope;
+  return {{"final" + suffix, final_depth.rows()}, {"prior" + suffix, prior.rows()}};
 }
 
 std::string ModelBreakdown::json() const {
-  return breakdown_json({{"final", final_depth.rows()}, {"prior", prior.rows()}});
+  return breakdown_json(sets());
+}
+
+std::vector<ModelBreakdown> column_band_breakdowns(const EvalOptions& options) {
+  const std::vector<double>& edges = kDefaultColumnEdges;
+  std::vector<ModelBreakdown> out;
+  for (size_t k = 0; k + 1 < edges.size(); ++k) {
+    out.emplace_back(options);
+    out.back().restrict_to_columns(edges[k], edges[k + 1]);
+  }
+  return out;
 }
 
 std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,

@@ -26,12 +26,19 @@
 
 namespace dd::dynamicdepth {
 
+// The default bands of image columns, as fractions of the width: left 30 %, middle 40 %, right 30
+// %.
+inline const std::vector<double> kDefaultColumnEdges = {0, 0.3, 0.7, 1};
+
 struct BreakdownRow {
   // "all", "0-5 m", ..., "cols 0-30%", ..., "static", "dynamic", "dyn moving", "dyn still"
   std::string name;
   int64_t pixels = 0;
   double share = 0, abs_rel = 0, log_ratio = 0, contribution = 0;
 };
+
+// A named set of rows, e.g. {"final", D_t's rows}.
+using NamedBreakdown = std::pair<std::string, std::vector<BreakdownRow>>;
 
 class ErrorBreakdown {
  public:
@@ -41,7 +48,7 @@ class ErrorBreakdown {
   // edges[k] <= (c + 0.5) / W < edges[k+1]. The defaults: left 30 %, middle 40 %, right 30 %.
   explicit ErrorBreakdown(EvalOptions options = {},
                           std::vector<double> depth_edges = {0, 5, 10, 20, 40, 80},
-                          std::vector<double> column_edges = {0, 0.3, 0.7, 1});
+                          std::vector<double> column_edges = kDefaultColumnEdges);
 
   // One image: pred_depth [1, h, w] > 0, gt_depth [1, H, W] (0 = none), dynamic_mask S_t at any
   // size or undefined (then its pixels count as neither static nor dynamic). moving_mask (any
@@ -49,6 +56,12 @@ class ErrorBreakdown {
   // cars, standing people: in S by their class, static in fact).
   void add(const Tensor& pred_depth, const Tensor& gt_depth, const Tensor& dynamic_mask = {},
            const Tensor& moving_mask = {});
+  // Count only the pixels of the columns whose centre lies in [lo, hi) of the width (a cross-
+  // tabulation: the rows within one band of the image). Each image is still aligned (median-scaled)
+  // over all its pixels, as in the tables, so the rows of adjacent windows pool to the whole
+  // image's. Call before add().
+  void restrict_to_columns(double lo, double hi);
+
   // Every sample of a batch with depth, as Evaluator::add_batch; Batch::moving (synthetic data)
   // gives the moving mask. pred_depth [B, 1, h, w].
   void add_batch(const data::Batch& batch, const Tensor& pred_depth);
@@ -64,20 +77,29 @@ class ErrorBreakdown {
   };
   EvalOptions options_;
   std::vector<double> edges_, column_edges_;
+  double window_lo_ = 0, window_hi_ = 1;  // restrict_to_columns
   Sum all_, static_, dynamic_, moving_, still_;
   std::vector<Sum> ranges_, columns_;
   bool any_mask_ = false, any_moving_ = false;
 };
 
-// The breakdown of both depths of a model, D_t ("final") and D^pr ("prior"), from the same batches.
+// The breakdown of both depths of a model, D_t ("final") and D^pr ("prior"), from the same batches,
+// over the whole image or (restrict_to_columns) within one band of columns.
 struct ModelBreakdown {
   ErrorBreakdown final_depth, prior;
+  std::string scope;  // "" (whole image) or the band's name, e.g. "cols 70-100%"
   explicit ModelBreakdown(const EvalOptions& options) : final_depth(options), prior(options) {}
+  void restrict_to_columns(double lo, double hi);  // both depths; sets scope
   // depth, depth_prior [B, 1, h, w] (Prediction::depth, Prediction::depth_prior).
   void add_batch(const data::Batch& batch, const Tensor& depth, const Tensor& depth_prior);
   std::string tables(TableFormat format) const;  // D_t's table, then D^pr's
-  std::string json() const;                      // breakdown_json of {"final", "prior"}
+  // {"final", rows}, {"prior", rows}; with a scope the keys are "final cols 70-100%", ...
+  std::vector<NamedBreakdown> sets() const;
+  std::string json() const;  // breakdown_json(sets())
 };
+
+// One ModelBreakdown per band of kDefaultColumnEdges, for `ddepth eval --by-column`.
+std::vector<ModelBreakdown> column_band_breakdowns(const EvalOptions& options);
 
 // A table with one row per BreakdownRow (four decimals), headed by `title`.
 std::string format_breakdown(const std::string& title, const std::vector<BreakdownRow>& rows,
@@ -86,7 +108,6 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
 //   {"final": {"all": {"pixels", "share", "abs_rel", "log_ratio", "contribution"},
 //              "0-5 m": {...}, ...},
 //    "prior": {...}}
-using NamedBreakdown = std::pair<std::string, std::vector<BreakdownRow>>;
 std::string breakdown_json(const std::vector<NamedBreakdown>& sets);
 
 }  // namespace dd::dynamicdepth

@@ -4,7 +4,9 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <vector>
 
+#include "core/error.h"
 #include "core/file_io.h"
 #include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/checkpoint.h"
@@ -20,7 +22,7 @@ Command add_eval(CLI::App& app) {
     std::string checkpoint, out = "outputs/eval", split = "test", protocol = "auto";
     std::vector<std::string> set;
     int64_t max_samples = 1000000;
-    bool breakdown = false;
+    bool breakdown = false, by_column = false;
   };
   auto a = std::make_shared<Args>();
   app.add_option("--checkpoint", a->checkpoint, "a training checkpoint (its config is used)")
@@ -35,6 +37,9 @@ Command add_eval(CLI::App& app) {
                "also Abs Rel by true-depth range, by band of image columns (left 30 %, middle, "
                "right 30 %) and static / dynamic pixels, the dynamic ones split into "
                "moving and still on synthetic data (breakdown.json)");
+  app.add_flag("--by-column", a->by_column,
+               "with --breakdown: the same rows within each band of columns (left 30 %, middle "
+               "40 %, right 30 %), each image still median-scaled over all its pixels");
   app.add_option("--out", a->out, "folder for metrics.json and tables.md")->capture_default_str();
   return [a]() {
     dynamicdepth::Config config = dynamicdepth::checkpoint_config(a->checkpoint);
@@ -46,11 +51,16 @@ Command add_eval(CLI::App& app) {
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
     // Optional: where the error is (breakdown.h), from the same predictions as the tables.
+    DD_CHECK(!a->by_column || a->breakdown, "eval: --by-column needs --breakdown");
     dynamicdepth::ModelBreakdown breakdown(eo);
+    std::vector<dynamicdepth::ModelBreakdown> bands =
+        a->by_column ? dynamicdepth::column_band_breakdowns(eo)
+                     : std::vector<dynamicdepth::ModelBreakdown>{};
     std::function<void(const data::Batch&, const dynamicdepth::Prediction&)> on_batch;
     if (a->breakdown) {
       on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
         breakdown.add_batch(batch, p.depth, p.depth_prior);
+        for (auto& band : bands) band.add_batch(batch, p.depth, p.depth_prior);
       };
     }
     const dynamicdepth::ModelEvaluation e = dynamicdepth::evaluate_model(
@@ -60,9 +70,15 @@ Command add_eval(CLI::App& app) {
     std::string markdown = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
     std::filesystem::create_directories(a->out);
     if (a->breakdown) {
+      std::vector<dynamicdepth::NamedBreakdown> sets = breakdown.sets();
       text += "\n" + breakdown.tables(dynamicdepth::TableFormat::Text);
       markdown += "\n" + breakdown.tables(dynamicdepth::TableFormat::Markdown);
-      write_file_atomic(a->out + "/breakdown.json", breakdown.json());
+      for (const auto& band : bands) {
+        text += "\n" + band.tables(dynamicdepth::TableFormat::Text);
+        markdown += "\n" + band.tables(dynamicdepth::TableFormat::Markdown);
+        for (auto& set : band.sets()) sets.push_back(std::move(set));
+      }
+      write_file_atomic(a->out + "/breakdown.json", dynamicdepth::breakdown_json(sets));
     }
     std::printf("%s", text.c_str());
     dynamicdepth::write_report_json(a->out + "/metrics.json", rows);

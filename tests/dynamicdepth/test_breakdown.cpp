@@ -192,6 +192,47 @@ TEST_CASE("breakdown: column bands split the image by the centre of each column"
   CHECK(find(h.rows(), "cols 50-100%").abs_rel == 0.0);
 }
 
+TEST_CASE("breakdown: a column window keeps the whole image's median scaling", "[breakdown]") {
+  // GT 10 m in all four pixels, prediction 5, 5, 5, 20: the image's median ratio is 10 / 5 = 2, so
+  // the aligned prediction is 10, 10, 10, 40 and the last pixel's Abs Rel is 3. Restricted to the
+  // last column (centre 0.875 in [0.75, 1)), the breakdown has that pixel alone with Abs Rel 3
+  // (its own median would have scaled it to 10, error 0).
+  ddd::ErrorBreakdown right;  // median scaling on
+  right.restrict_to_columns(0.75, 1);
+  right.add(row_of({5, 5, 5, 20}), row_of({10, 10, 10, 10}), row_of({0, 0, 0, 1}));
+  const auto rows = right.rows();
+  CHECK(find(rows, "all").pixels == 1);
+  CHECK(find(rows, "all").abs_rel == Approx(3.0));
+  CHECK(find(rows, "dynamic").pixels == 1);
+  CHECK(find(rows, "static").pixels == 0);
+  CHECK(find(rows, "cols 70-100%").pixels == 1);
+
+  ddd::ErrorBreakdown left;
+  left.restrict_to_columns(0, 0.75);
+  left.add(row_of({5, 5, 5, 20}), row_of({10, 10, 10, 10}));
+  CHECK(find(left.rows(), "all").pixels == 3);
+  CHECK(find(left.rows(), "all").abs_rel == Approx(0.0));
+
+  CHECK_THROWS_WITH(left.restrict_to_columns(0, 0.5), Catch::Contains("before add"));
+  ddd::ErrorBreakdown bad;
+  CHECK_THROWS_WITH(bad.restrict_to_columns(0.5, 0.5), Catch::Contains("0 <= lo < hi <= 1"));
+
+  // The bands of column_band_breakdowns: three, named, their JSON keys scoped.
+  auto bands = ddd::column_band_breakdowns(no_scaling());
+  REQUIRE(bands.size() == 3);
+  CHECK(bands[2].scope == "cols 70-100%");
+  for (auto& b : bands)
+    b.final_depth.add(row_of({15, 10, 10, 10, 10, 10, 10, 10, 10, 15}),
+                      row_of(std::vector<float>(10, 10.f)));
+  CHECK(find(bands[0].final_depth.rows(), "all").pixels == 3);
+  CHECK(find(bands[1].final_depth.rows(), "all").pixels == 4);
+  CHECK(find(bands[2].final_depth.rows(), "all").abs_rel == Approx(0.5 / 3));
+  const auto j = nlohmann::json::parse(bands[2].json());
+  CHECK(j.contains("final cols 70-100%"));
+  CHECK(j.contains("prior cols 70-100%"));
+  CHECK_THAT(bands[2].tables(ddd::TableFormat::Text), Catch::Contains("cols 70-100% only"));
+}
+
 TEST_CASE("breakdown: depth edges must increase", "[breakdown]") {
   CHECK_THROWS_WITH(ddd::ErrorBreakdown(ddd::EvalOptions{}, {0, 10, 10}),
                     Catch::Contains("must increase"));
