@@ -9,11 +9,10 @@
 //   log_ratio  = mean over its pixels of ln(pred / gt): < 0 too near, > 0 too far
 //   contribution = share * abs_rel
 // so that the contributions of a partition (the depth ranges; the column bands; static + dynamic)
-// add up to the
-// pooled Abs Rel of all pixels (the "all" row), and those of "dyn moving" + "dyn still" add up to
-// the "dynamic" row's. The column bands say whether the error sits at the image's sides, where
-// forward motion carries near scenery out of view (and where the street's parked cars are). The
-// pooled Abs Rel differs from the tables' per-image mean.
+// add up to the pooled Abs Rel of all pixels (the "all" row), and those of "dyn moving" +
+// "dyn still" add up to the "dynamic" row's. The column bands say whether the error sits at the
+// image's sides, where forward motion carries near scenery out of view (and where the street's
+// parked cars are). The pooled Abs Rel differs from the tables' per-image mean.
 #pragma once
 
 #include <cstdint>
@@ -26,8 +25,8 @@
 
 namespace dd::dynamicdepth {
 
-// The default bands of image columns, as fractions of the width: left 30 %, middle 40 %, right 30
-// %.
+// The default bands of image columns, as fractions of the width: left 30 %, middle 40 %, and
+// right 30 %.
 inline const std::vector<double> kDefaultColumnEdges = {0, 0.3, 0.7, 1};
 
 struct BreakdownRow {
@@ -59,7 +58,7 @@ class ErrorBreakdown {
   // Count only the pixels of the columns whose centre lies in [lo, hi) of the width (a cross-
   // tabulation: the rows within one band of the image). Each image is still aligned (median-scaled)
   // over all its pixels, as in the tables, so the rows of adjacent windows pool to the whole
-  // image's. Call before add().
+  // image's; "share" is then of the window's valid pixels. Call before add().
   void restrict_to_columns(double lo, double hi);
 
   // Every sample of a batch with depth, as Evaluator::add_batch; Batch::moving (synthetic data)
