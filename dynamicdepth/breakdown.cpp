@@ -130,7 +130,9 @@ std::vector<BreakdownRow> ErrorBreakdown::rows() const {
   };
   row("all", all_);
   for (size_t k = 0; k < ranges_.size(); ++k) row(range_name(edges_[k], edges_[k + 1]), ranges_[k]);
-  for (size_t k = 0; k < columns_.size(); ++k)
+  // Within a column window the bands would only repeat "all" (and show empty ones): left out.
+  const bool whole_width = window_lo_ == 0 && window_hi_ == 1;
+  for (size_t k = 0; whole_width && k < columns_.size(); ++k)
     row(band_name(column_edges_[k], column_edges_[k + 1]), columns_[k]);
   if (any_mask_) {
     row("static", static_);

@@ -58,7 +58,8 @@ class ErrorBreakdown {
   // Count only the pixels of the columns whose centre lies in [lo, hi) of the width (a cross-
   // tabulation: the rows within one band of the image). Each image is still aligned (median-scaled)
   // over all its pixels, as in the tables, so the rows of adjacent windows pool to the whole
-  // image's; "share" is then of the window's valid pixels. Call before add().
+  // image's; "share" is then of the window's valid pixels, and rows() has no column-band rows.
+  // Call before add().
   void restrict_to_columns(double lo, double hi);
 
   // Every sample of a batch with depth, as Evaluator::add_batch; Batch::moving (synthetic data)

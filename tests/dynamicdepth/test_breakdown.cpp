@@ -205,7 +205,7 @@ TEST_CASE("breakdown: a column window keeps the whole image's median scaling", "
   CHECK(find(rows, "all").abs_rel == Approx(3.0));
   CHECK(find(rows, "dynamic").pixels == 1);
   CHECK(find(rows, "static").pixels == 0);
-  CHECK(find(rows, "cols 70-100%").pixels == 1);
+  CHECK(rows.size() == 8);  // all, five depth ranges, static, dynamic: no column bands
 
   ddd::ErrorBreakdown left;
   left.restrict_to_columns(0, 0.75);
