@@ -68,6 +68,7 @@ const std::map<std::string, Field>& schema() {
       {"domd", field(&Config::domd)},
       {"cycle_consistency", field(&Config::cycle_consistency)},
       {"manydepth_consistency", field(&Config::manydepth_consistency)},
+      {"reprojection_where_reliable", field(&Config::reprojection_where_reliable)},
       {"occlusion_aware_cv", field(&Config::occlusion_aware_cv)},
       {"occluded_voxels", field(&Config::occluded_voxels)},
       {"occlusion_radius", field(&Config::occlusion_radius)},

@@ -43,7 +43,11 @@ struct Config {
   bool domd = true;                   // dynamic object motion disentanglement (Eq. 1-2)
   bool cycle_consistency = true;      // L_c: D_t supervises D^pr (Eq. 5-6)
   bool manydepth_consistency = true;  // ManyDepth's opposite term: D_t pulled to detached D^pr
-  bool occlusion_aware_cv = true;     // missing/occluded voxels in the cost volume (Eq. 3-4)
+  // With manydepth_consistency: D_t's photometric loss only where the cost volume is reliable and
+  // the sample not augmented, the consistency term alone on the rest (ManyDepth's and the
+  // authors' compute_losses: the two masks are complements). Off: the photometric loss everywhere.
+  bool reprojection_where_reliable = false;
+  bool occlusion_aware_cv = true;  // missing/occluded voxels in the cost volume (Eq. 3-4)
   std::string occluded_voxels = "nearest_visible";  // nearest_visible (paper) | feature_max
   int64_t occlusion_radius = 3;
   bool loss_switching = true;  // Eq. S1

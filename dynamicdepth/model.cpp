@@ -235,18 +235,31 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
                                             : photometric_error(target, wp.image, gamma);
       const Tensor eo_next = c.loss_masking ? occlusion_masked_error(target, wn, gamma)
                                             : photometric_error(target, wn.image, gamma);
+      // ManyDepth's reliable pixels: the cost volume's argmin agrees with D^pr, and the sample
+      // has no cost-volume augmentation.
+      Tensor reliable;
+      if (c.manydepth_consistency) {
+        NoGradGuard no_grad;
+        reliable = mul(consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full),
+                       not_augmented);
+      }
+      const Tensor where_reliable =
+          c.manydepth_consistency && c.reprojection_where_reliable ? reliable : Tensor();
       if (c.loss_switching) {
         multi_scales[s].reprojection =
-            occlusion_switched_loss(eo_prev, wp.occluded, eo_next, wn.occluded).loss;
+            occlusion_switched_loss(eo_prev, wp.occluded, eo_next, wn.occluded, where_reliable)
+                .loss;
       } else {
-        multi_scales[s].reprojection =
-            automasked_reprojection_loss({eo_prev, eo_next}, identity, gen).loss;
+        const AutomaskedLoss a = automasked_reprojection_loss({eo_prev, eo_next}, identity, gen);
+        if (where_reliable.defined()) {
+          const Tensor kept = mul(a.kept, where_reliable);
+          multi_scales[s].reprojection = sum(a.per_pixel * kept) / (sum(kept) + 1e-7f);
+        } else {
+          multi_scales[s].reprojection = a.loss;
+        }
       }
       Tensor consistency;
       if (c.manydepth_consistency) {
-        const Tensor reliable =
-            mul(consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full),
-                not_augmented);
         consistency = manydepth_consistency_loss(depth, depth_prior[s], reliable);
       }
       if (c.cycle_consistency && train_prior) {

@@ -238,3 +238,38 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   CHECK(per.at("prior/total") != full.at("prior/total"));
   CHECK(per.at("multi/total") != full.at("multi/total"));
 }
+
+TEST_CASE(
+    "reprojection_where_reliable drops D_t's photometric loss where the cost volume is not "
+    "trusted",
+    "[trainer]") {
+  // Both samples of the batch get the zero-pose augmentation, so ManyDepth's reliable mask is 0
+  // everywhere: with the option D_t's photometric term has an empty denominator and is exactly 0
+  // (ManyDepth trains such samples by the consistency term alone); without it the term is the
+  // usual positive photometric error. The depth prior's terms and the consistency term do not
+  // depend on the option and must agree to the bit.
+  Config c = tiny_config("unused");
+  c.batch_size = 2;
+  data::Batch batch = first_training_batch(c);
+  batch.zero_pose = Tensor::ones({2});
+  auto terms = [&](bool where_reliable, bool switching) {
+    Config m = c;
+    m.reprojection_where_reliable = where_reliable;
+    m.loss_switching = switching;
+    Generator init(1), noise(2);
+    DynamicDepthModel model(m, init);
+    const StepResult r = model.training_step(batch, Phase::Joint, noise);
+    std::map<std::string, float> out;
+    for (const auto& [name, t] : r.terms) out[name] = t.item();
+    return out;
+  };
+  for (const bool switching : {true, false}) {
+    const auto on = terms(true, switching), off = terms(false, switching);
+    CHECK(on.at("multi/reprojection") == 0.f);
+    CHECK(off.at("multi/reprojection") > 0.01f);
+    CHECK(on.at("multi/consistency") == off.at("multi/consistency"));
+    CHECK(on.at("multi/consistency") > 0.f);
+    CHECK(on.at("prior/reprojection") == off.at("prior/reprojection"));
+    CHECK(on.at("prior/total") == off.at("prior/total"));
+  }
+}
