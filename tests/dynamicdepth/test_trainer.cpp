@@ -239,10 +239,8 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   CHECK(per.at("multi/total") != full.at("multi/total"));
 }
 
-TEST_CASE(
-    "reprojection_where_reliable drops D_t's photometric loss where the cost volume is not "
-    "trusted",
-    "[trainer]") {
+TEST_CASE("reprojection_where_reliable drops D_t's photometric loss off reliable pixels",
+          "[trainer]") {
   // Both samples of the batch get the zero-pose augmentation, so ManyDepth's reliable mask is 0
   // everywhere: with the option D_t's photometric term has an empty denominator and is exactly 0
   // (ManyDepth trains such samples by the consistency term alone); without it the term is the
