@@ -68,7 +68,7 @@ const std::map<std::string, Field>& schema() {
       {"domd", field(&Config::domd)},
       {"cycle_consistency", field(&Config::cycle_consistency)},
       {"manydepth_consistency", field(&Config::manydepth_consistency)},
-      {"reprojection_where_reliable", field(&Config::reprojection_where_reliable)},
+      {"multi_reprojection", field(&Config::multi_reprojection)},
       {"occlusion_aware_cv", field(&Config::occlusion_aware_cv)},
       {"occluded_voxels", field(&Config::occluded_voxels)},
       {"occlusion_radius", field(&Config::occlusion_radius)},
@@ -194,6 +194,10 @@ void validate(const Config& c) {
            c.photometric_scales, "'");
   DD_CHECK(c.bins_momentum >= 0 && c.bins_momentum < 1,
            "config: 'bins_momentum' must be in [0, 1), got ", c.bins_momentum);
+  DD_CHECK(c.multi_reprojection == "all" || c.multi_reprojection == "reliable" ||
+               c.multi_reprojection == "consistent",
+           "config: 'multi_reprojection' must be all, reliable or consistent, got '",
+           c.multi_reprojection, "'");
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",
            "config: 'occluded_voxels' must be nearest_visible or feature_max, got '",
            c.occluded_voxels, "'");

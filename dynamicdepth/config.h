@@ -43,10 +43,12 @@ struct Config {
   bool domd = true;                   // dynamic object motion disentanglement (Eq. 1-2)
   bool cycle_consistency = true;      // L_c: D_t supervises D^pr (Eq. 5-6)
   bool manydepth_consistency = true;  // ManyDepth's opposite term: D_t pulled to detached D^pr
-  // With manydepth_consistency: D_t's photometric loss only where the cost volume is reliable and
-  // the sample not augmented, the consistency term alone on the rest (ManyDepth's and the
-  // authors' compute_losses: the two masks are complements). Off: the photometric loss everywhere.
-  bool reprojection_where_reliable = false;
+  // Where D_t's photometric loss applies, with manydepth_consistency (whose term covers the rest):
+  //   all        every pixel (default);
+  //   reliable   only where the cost volume is reliable and the sample not augmented: ManyDepth's
+  //              and the authors' compute_losses, where the two masks are complements;
+  //   consistent only where the cost volume is reliable, but everywhere on augmented samples.
+  std::string multi_reprojection = "all";
   bool occlusion_aware_cv = true;  // missing/occluded voxels in the cost volume (Eq. 3-4)
   std::string occluded_voxels = "nearest_visible";  // nearest_visible (paper) | feature_max
   int64_t occlusion_radius = 3;

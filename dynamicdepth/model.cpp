@@ -236,15 +236,17 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       const Tensor eo_next = c.loss_masking ? occlusion_masked_error(target, wn, gamma)
                                             : photometric_error(target, wn.image, gamma);
       // ManyDepth's reliable pixels: the cost volume's argmin agrees with D^pr, and the sample
-      // has no cost-volume augmentation.
-      Tensor reliable;
+      // has no cost-volume augmentation. multi_reprojection restricts D_t's photometric loss to
+      // them ("reliable"), or to them and the augmented samples ("consistent").
+      Tensor reliable, where_reliable;
       if (c.manydepth_consistency) {
         NoGradGuard no_grad;
-        reliable = mul(consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full),
-                       not_augmented);
+        const Tensor consistent =
+            consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full);
+        reliable = mul(consistent, not_augmented);
+        if (c.multi_reprojection == "reliable") where_reliable = reliable;
+        if (c.multi_reprojection == "consistent") where_reliable = maximum(consistent, augmented);
       }
-      const Tensor where_reliable =
-          c.manydepth_consistency && c.reprojection_where_reliable ? reliable : Tensor();
       if (c.loss_switching) {
         multi_scales[s].reprojection =
             occlusion_switched_loss(eo_prev, wp.occluded, eo_next, wn.occluded, where_reliable)

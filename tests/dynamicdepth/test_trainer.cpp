@@ -239,20 +239,21 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   CHECK(per.at("multi/total") != full.at("multi/total"));
 }
 
-TEST_CASE("reprojection_where_reliable drops D_t's photometric loss off reliable pixels",
+TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented samples",
           "[trainer]") {
   // Both samples of the batch get the zero-pose augmentation, so ManyDepth's reliable mask is 0
-  // everywhere: with the option D_t's photometric term has an empty denominator and is exactly 0
-  // (ManyDepth trains such samples by the consistency term alone); without it the term is the
-  // usual positive photometric error. The depth prior's terms and the consistency term do not
-  // depend on the option and must agree to the bit.
+  // everywhere: with "reliable" D_t's photometric term has an empty denominator and is exactly 0
+  // (ManyDepth trains such samples by the consistency term alone); with "all" it is the usual
+  // positive photometric error, and "consistent" keeps augmented samples whole, so it equals
+  // "all" to the bit. The depth prior's terms and the consistency term do not depend on the
+  // option.
   Config c = tiny_config("unused");
   c.batch_size = 2;
   data::Batch batch = first_training_batch(c);
   batch.zero_pose = Tensor::ones({2});
-  auto terms = [&](bool where_reliable, bool switching) {
+  auto terms = [&](const std::string& pixels, bool switching) {
     Config m = c;
-    m.reprojection_where_reliable = where_reliable;
+    m.multi_reprojection = pixels;
     m.loss_switching = switching;
     Generator init(1), noise(2);
     DynamicDepthModel model(m, init);
@@ -262,12 +263,14 @@ TEST_CASE("reprojection_where_reliable drops D_t's photometric loss off reliable
     return out;
   };
   for (const bool switching : {true, false}) {
-    const auto on = terms(true, switching), off = terms(false, switching);
-    CHECK(on.at("multi/reprojection") == 0.f);
-    CHECK(off.at("multi/reprojection") > 0.01f);
-    CHECK(on.at("multi/consistency") == off.at("multi/consistency"));
-    CHECK(on.at("multi/consistency") > 0.f);
-    CHECK(on.at("prior/reprojection") == off.at("prior/reprojection"));
-    CHECK(on.at("prior/total") == off.at("prior/total"));
+    const auto reliable = terms("reliable", switching), all = terms("all", switching),
+               consistent = terms("consistent", switching);
+    CHECK(reliable.at("multi/reprojection") == 0.f);
+    CHECK(all.at("multi/reprojection") > 0.01f);
+    CHECK(consistent.at("multi/reprojection") == all.at("multi/reprojection"));
+    CHECK(reliable.at("multi/consistency") == all.at("multi/consistency"));
+    CHECK(reliable.at("multi/consistency") > 0.f);
+    CHECK(reliable.at("prior/reprojection") == all.at("prior/reprojection"));
+    CHECK(reliable.at("prior/total") == all.at("prior/total"));
   }
 }
