@@ -65,6 +65,16 @@ data::Batch first_training_batch(const Config& c) {
   return batch;
 }
 
+// The logged terms of one joint training step of a fresh model (fixed seeds) on `batch`.
+std::map<std::string, float> step_terms(const Config& m, const data::Batch& batch) {
+  Generator init(1), noise(2);
+  DynamicDepthModel model(m, init);
+  const StepResult r = model.training_step(batch, Phase::Joint, noise);
+  std::map<std::string, float> out;
+  for (const auto& [name, t] : r.terms) out[name] = t.item();
+  return out;
+}
+
 }  // namespace
 
 TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[trainer]") {
@@ -224,12 +234,7 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   auto terms = [&](const std::string& mode) {
     Config m = c;
     m.photometric_scales = mode;
-    Generator init(1), noise(2);
-    DynamicDepthModel model(m, init);
-    const StepResult r = model.training_step(batch, Phase::Joint, noise);
-    std::map<std::string, float> out;
-    for (const auto& [name, t] : r.terms) out[name] = t.item();
-    return out;
+    return step_terms(m, batch);
   };
   const auto full = terms("full_resolution"), per = terms("per_scale");
   for (const auto& [name, v] : per) CHECK(std::isfinite(v));
@@ -255,12 +260,7 @@ TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented
     Config m = c;
     m.multi_reprojection = pixels;
     m.loss_switching = switching;
-    Generator init(1), noise(2);
-    DynamicDepthModel model(m, init);
-    const StepResult r = model.training_step(batch, Phase::Joint, noise);
-    std::map<std::string, float> out;
-    for (const auto& [name, t] : r.terms) out[name] = t.item();
-    return out;
+    return step_terms(m, batch);
   };
   for (const bool switching : {true, false}) {
     const auto reliable = terms("reliable", switching), all = terms("all", switching),
