@@ -198,6 +198,9 @@ void validate(const Config& c) {
                c.multi_reprojection == "consistent",
            "config: 'multi_reprojection' must be all, reliable or consistent, got '",
            c.multi_reprojection, "'");
+  DD_CHECK(c.multi_reprojection == "all" || c.manydepth_consistency,
+           "config: 'multi_reprojection' ", c.multi_reprojection,
+           " needs 'manydepth_consistency' (its term supervises the pixels left out)");
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",
            "config: 'occluded_voxels' must be nearest_visible or feature_max, got '",
            c.occluded_voxels, "'");

@@ -42,6 +42,7 @@ Command add_eval(CLI::App& app) {
                "40 %, right 30 %), each image still median-scaled over all its pixels");
   app.add_option("--out", a->out, "folder for metrics.json and tables.md")->capture_default_str();
   return [a]() {
+    DD_CHECK(!a->by_column || a->breakdown, "eval: --by-column needs --breakdown");
     dynamicdepth::Config config = dynamicdepth::checkpoint_config(a->checkpoint);
     dynamicdepth::apply_overrides(config, a->set);
     Generator gen(config.seed);
@@ -51,7 +52,6 @@ Command add_eval(CLI::App& app) {
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
     // Optional: where the error is (breakdown.h), from the same predictions as the tables.
-    DD_CHECK(!a->by_column || a->breakdown, "eval: --by-column needs --breakdown");
     dynamicdepth::ModelBreakdown breakdown(eo);
     std::vector<dynamicdepth::ModelBreakdown> bands =
         a->by_column ? dynamicdepth::column_band_breakdowns(eo)

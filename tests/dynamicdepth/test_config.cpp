@@ -39,6 +39,11 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(apply_overrides(c, {"lr"}), Catch::Contains("expected key=value"));
   CHECK_THROWS_WITH(apply_overrides(c, {"occluded_voxels=max"}),
                     Catch::Contains("'occluded_voxels' must be nearest_visible or feature_max"));
+  CHECK_THROWS_WITH(apply_overrides(c, {"multi_reprojection=some"}),
+                    Catch::Contains("'multi_reprojection' must be all, reliable or consistent"));
+  CHECK_THROWS_WITH(
+      apply_overrides(c, {"multi_reprojection=reliable", "manydepth_consistency=false"}),
+      Catch::Contains("needs 'manydepth_consistency'"));
 }
 
 TEST_CASE("a resume may lengthen the schedule but not change the training", "[config]") {
