@@ -55,6 +55,8 @@ const std::map<std::string, Field>& schema() {
       {"height", field(&Config::height)},
       {"batch_size", field(&Config::batch_size)},
       {"num_workers", field(&Config::num_workers)},
+      {"encoder_width", field(&Config::encoder_width)},
+      {"decoder_width", field(&Config::decoder_width)},
       {"num_depth_bins", field(&Config::num_depth_bins)},
       {"min_depth", field(&Config::min_depth)},
       {"max_depth", field(&Config::max_depth)},
@@ -178,6 +180,10 @@ void validate(const Config& c) {
            "x", c.height);
   DD_CHECK(c.batch_size >= 1, "config: 'batch_size' must be >= 1, got ", c.batch_size);
   DD_CHECK(c.num_workers >= 0, "config: 'num_workers' must be >= 0, got ", c.num_workers);
+  DD_CHECK(c.encoder_width >= 4 && c.encoder_width <= 256,
+           "config: 'encoder_width' must be in [4, 256], got ", c.encoder_width);
+  DD_CHECK(c.decoder_width >= 1 && c.decoder_width <= 64,
+           "config: 'decoder_width' must be in [1, 64], got ", c.decoder_width);
   DD_CHECK(c.num_depth_bins >= 2, "config: 'num_depth_bins' must be >= 2, got ", c.num_depth_bins);
   DD_CHECK(c.min_depth > 0 && c.max_depth > c.min_depth,
            "config: need 0 < 'min_depth' < 'max_depth', got ", c.min_depth, " and ", c.max_depth);

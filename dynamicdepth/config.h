@@ -28,6 +28,10 @@ struct Config {
   int64_t num_workers = 2;  // loader threads
 
   // ---- model ----
+  // Channel widths (METHOD.md section 3 is 64 and 16: ResNet18 and Monodepth2's decoder). A
+  // narrower net trains faster on a CPU; a checkpoint keeps the widths it was trained with.
+  int64_t encoder_width = 64;  // ResNet18 stem; the stages have w, w, 2w, 4w, 8w channels
+  int64_t decoder_width = 16;  // depth decoder at full resolution; w, 2w, .., 16w by level
   int64_t num_depth_bins = 96;
   double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range
   double min_depth_bin = 0.1, max_depth_bin = 20.0;  // initial cost-volume bounds (adapted)

@@ -7,18 +7,22 @@
 
 namespace dd::dynamicdepth {
 
-DepthNet::DepthNet(Generator& gen) {
-  encoder = register_module("encoder", std::make_shared<nn::ResNet18Encoder>(1, gen));
-  depth = register_module("depth", std::make_shared<nn::DepthDecoder>(gen));
+DepthNet::DepthNet(Generator& gen, NetworkWidths widths) {
+  encoder =
+      register_module("encoder", std::make_shared<nn::ResNet18Encoder>(1, gen, widths.encoder));
+  depth = register_module(
+      "depth", std::make_shared<nn::DepthDecoder>(gen, encoder->channels, widths.decoder));
 }
 
 std::vector<Tensor> DepthNet::forward(const Tensor& image) {
   return depth->forward(encoder->forward(image));
 }
 
-PoseNet::PoseNet(Generator& gen) {
-  encoder = register_module("encoder", std::make_shared<nn::ResNet18Encoder>(2, gen));
-  pose = register_module("pose", std::make_shared<nn::PoseDecoder>(gen));
+PoseNet::PoseNet(Generator& gen, NetworkWidths widths) {
+  encoder =
+      register_module("encoder", std::make_shared<nn::ResNet18Encoder>(2, gen, widths.encoder));
+  pose = register_module(
+      "pose", std::make_shared<nn::PoseDecoder>(gen, encoder->channels[4], 4 * widths.encoder));
 }
 
 Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {
@@ -27,12 +31,12 @@ Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {
   return pose->forward(encoder->forward(concat({earlier, later}, 1))[4]);
 }
 
-MatchingEncoder::MatchingEncoder(int64_t bins, AdaptiveBins initial, Generator& gen)
-    : nn::ResNet18Encoder(1, gen), num_bins(bins) {
+MatchingEncoder::MatchingEncoder(int64_t bins, AdaptiveBins initial, Generator& gen, int64_t width)
+    : nn::ResNet18Encoder(1, gen, width), num_bins(bins) {
   DD_CHECK(bins >= 2, "MatchingEncoder: need at least 2 depth bins, got ", bins);
   auto seq = register_module("reduce_conv", std::make_shared<nn::Module>());
   reduce_conv = seq->register_module(
-      "0", std::make_shared<nn::Conv2d>(kChannels[1] + bins, kChannels[1], 3, 1, 1, true, gen));
+      "0", std::make_shared<nn::Conv2d>(channels[1] + bins, channels[1], 3, 1, 1, true, gen));
   min_depth_bin = register_buffer("min_depth_bin", Tensor::scalar(float(initial.min_depth)));
   max_depth_bin = register_buffer("max_depth_bin", Tensor::scalar(float(initial.max_depth)));
 }
@@ -78,7 +82,7 @@ MatchingEncoder::Output MatchingEncoder::forward(const Tensor& image, const Tens
   Output out;
   out.features.push_back(stem(image));
   const Tensor current =
-      run_layer(1, nn::max_pool_3x3_s2(out.features.back()));  // [B, 64, H/4, W/4]
+      run_layer(1, nn::max_pool_3x3_s2(out.features.back()));  // [B, w, H/4, W/4]
   out.features.push_back(current);
   {
     NoGradGuard no_grad;
@@ -101,9 +105,11 @@ MatchingEncoder::Output MatchingEncoder::forward(const Tensor& image, const Tens
   return out;
 }
 
-MatchingNet::MatchingNet(int64_t bins, AdaptiveBins initial, Generator& gen) {
-  encoder = register_module("encoder", std::make_shared<MatchingEncoder>(bins, initial, gen));
-  depth = register_module("depth", std::make_shared<nn::DepthDecoder>(gen));
+MatchingNet::MatchingNet(int64_t bins, AdaptiveBins initial, Generator& gen, NetworkWidths widths) {
+  encoder = register_module("encoder",
+                            std::make_shared<MatchingEncoder>(bins, initial, gen, widths.encoder));
+  depth = register_module(
+      "depth", std::make_shared<nn::DepthDecoder>(gen, encoder->channels, widths.decoder));
 }
 
 MatchingNet::Output MatchingNet::forward(const Tensor& image, const Tensor& lookup,

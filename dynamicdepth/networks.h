@@ -21,9 +21,17 @@
 
 namespace dd::dynamicdepth {
 
+// Channel widths of the networks (config 'encoder_width', 'decoder_width'). The defaults are
+// METHOD.md's: ResNet18 (stem 64, stages 64..512), Monodepth2's decoder (16..256) and a pose
+// decoder of 256 = 4 x encoder hidden channels.
+struct NetworkWidths {
+  int64_t encoder = 64;
+  int64_t decoder = 16;
+};
+
 class DepthNet : public nn::Module {
  public:
-  explicit DepthNet(Generator& gen);
+  explicit DepthNet(Generator& gen, NetworkWidths widths = {});
   // image [B, 3, H, W] -> sigmoid disparities at scales 0..3 ([B, 1, H / 2^s, W / 2^s]).
   std::vector<Tensor> forward(const Tensor& image);
   std::shared_ptr<nn::ResNet18Encoder> encoder;
@@ -32,7 +40,7 @@ class DepthNet : public nn::Module {
 
 class PoseNet : public nn::Module {
  public:
-  explicit PoseNet(Generator& gen);
+  explicit PoseNet(Generator& gen, NetworkWidths widths = {});
   // The pair in temporal order (earlier, later), each [B, 3, H, W] -> [B, 6] (axis-angle,
   // translation) of the motion from `earlier` to `later`'s camera, Monodepth2's convention:
   // geometry::pose_vec_to_mat(v, invert) gives T_{t->t-1} with invert = true for (t-1, t) and
@@ -48,7 +56,7 @@ struct AdaptiveBins {
 
 class MatchingEncoder : public nn::ResNet18Encoder {
  public:
-  MatchingEncoder(int64_t num_bins, AdaptiveBins initial, Generator& gen);
+  MatchingEncoder(int64_t num_bins, AdaptiveBins initial, Generator& gen, int64_t width = 64);
 
   struct Output {
     std::vector<Tensor> features;  // the five maps for the decoder (1/4 = pre-matching)
@@ -77,13 +85,13 @@ class MatchingEncoder : public nn::ResNet18Encoder {
   void update_bins(const Tensor& prior_depth, double floor = 0.1, double momentum = 0.99);
 
   int64_t num_bins;
-  std::shared_ptr<nn::Conv2d> reduce_conv;  // reduce_conv.0: 3x3, 64 + P -> 64, then ReLU
+  std::shared_ptr<nn::Conv2d> reduce_conv;  // reduce_conv.0: 3x3, 64 + P -> 64 (w + P -> w), ReLU
   Tensor min_depth_bin, max_depth_bin;      // buffers, shape []
 };
 
 class MatchingNet : public nn::Module {
  public:
-  MatchingNet(int64_t num_bins, AdaptiveBins initial, Generator& gen);
+  MatchingNet(int64_t num_bins, AdaptiveBins initial, Generator& gen, NetworkWidths widths = {});
   struct Output {
     std::vector<Tensor> disparities;  // scales 0..3
     CostVolume cost_volume;

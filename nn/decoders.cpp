@@ -4,20 +4,22 @@
 
 namespace dd::nn {
 
-DepthDecoder::DepthDecoder(Generator& gen, std::array<int64_t, 5> enc) {
+DepthDecoder::DepthDecoder(Generator& gen, std::array<int64_t, 5> enc, int64_t width) {
+  DD_CHECK(width >= 1, "DepthDecoder: width must be >= 1, got ", width);
+  for (int i = 0; i < 5; ++i) channels[i] = width << i;
   auto decoder = register_module("decoder", std::make_shared<Module>());
   int index = 0;
   for (int i = 4; i >= 0; --i) {
-    const int64_t in0 = i == 4 ? enc[4] : kChannels[i + 1];
+    const int64_t in0 = i == 4 ? enc[4] : channels[i + 1];
     upconv0[i] = decoder->register_module(std::to_string(index++),
-                                          std::make_shared<ConvBlock>(in0, kChannels[i], gen));
-    const int64_t in1 = kChannels[i] + (i > 0 ? enc[i - 1] : 0);
+                                          std::make_shared<ConvBlock>(in0, channels[i], gen));
+    const int64_t in1 = channels[i] + (i > 0 ? enc[i - 1] : 0);
     upconv1[i] = decoder->register_module(std::to_string(index++),
-                                          std::make_shared<ConvBlock>(in1, kChannels[i], gen));
+                                          std::make_shared<ConvBlock>(in1, channels[i], gen));
   }
   for (int s = 0; s < 4; ++s) {
     dispconv[s] = decoder->register_module(std::to_string(index++),
-                                           std::make_shared<Conv3x3>(kChannels[s], 1, gen));
+                                           std::make_shared<Conv3x3>(channels[s], 1, gen));
   }
 }
 
@@ -51,12 +53,13 @@ void DepthDecoder::set_initial_disparity(float sigmoid_out) {
   }
 }
 
-PoseDecoder::PoseDecoder(Generator& gen, int64_t enc) {
+PoseDecoder::PoseDecoder(Generator& gen, int64_t enc, int64_t hidden) {
+  DD_CHECK(hidden >= 1, "PoseDecoder: hidden channels must be >= 1, got ", hidden);
   auto seq = register_module("net", std::make_shared<Module>());
-  net[0] = seq->register_module("0", std::make_shared<Conv2d>(enc, 256, 1, 1, 0, true, gen));
-  net[1] = seq->register_module("1", std::make_shared<Conv2d>(256, 256, 3, 1, 1, true, gen));
-  net[2] = seq->register_module("2", std::make_shared<Conv2d>(256, 256, 3, 1, 1, true, gen));
-  net[3] = seq->register_module("3", std::make_shared<Conv2d>(256, 6, 1, 1, 0, true, gen));
+  net[0] = seq->register_module("0", std::make_shared<Conv2d>(enc, hidden, 1, 1, 0, true, gen));
+  net[1] = seq->register_module("1", std::make_shared<Conv2d>(hidden, hidden, 3, 1, 1, true, gen));
+  net[2] = seq->register_module("2", std::make_shared<Conv2d>(hidden, hidden, 3, 1, 1, true, gen));
+  net[3] = seq->register_module("3", std::make_shared<Conv2d>(hidden, 6, 1, 1, 0, true, gen));
 }
 
 Tensor PoseDecoder::forward(const Tensor& deepest) const {

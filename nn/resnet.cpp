@@ -42,14 +42,20 @@ Tensor BasicBlock::forward(const Tensor& x) {
   return relu(add(out, identity));
 }
 
-ResNet18Encoder::ResNet18Encoder(int num_frames_, Generator& gen) : num_frames(num_frames_) {
+std::array<int64_t, 5> resnet18_channels(int64_t width) {
+  DD_CHECK(width >= 1, "ResNet18Encoder: width must be >= 1, got ", width);
+  return {width, width, 2 * width, 4 * width, 8 * width};
+}
+
+ResNet18Encoder::ResNet18Encoder(int num_frames_, Generator& gen, int64_t width)
+    : num_frames(num_frames_), channels(resnet18_channels(width)) {
   DD_CHECK(num_frames >= 1, "ResNet18Encoder: num_frames must be >= 1, got ", num_frames);
-  conv1 = register_module("conv1", conv(3 * num_frames, 64, 7, 2, 3, gen));
-  bn1 = register_module("bn1", std::make_shared<BatchNorm2d>(64));
-  int64_t in = 64;
+  conv1 = register_module("conv1", conv(3 * num_frames, channels[0], 7, 2, 3, gen));
+  bn1 = register_module("bn1", std::make_shared<BatchNorm2d>(channels[0]));
+  int64_t in = channels[0];
   for (int l = 1; l <= 4; ++l) {
     auto layer = register_module("layer" + std::to_string(l), std::make_shared<Module>());
-    const int64_t out = kChannels[l];
+    const int64_t out = channels[l];
     for (int b = 0; b < 2; ++b) {
       const int stride = (l > 1 && b == 0) ? 2 : 1;
       blocks.push_back(layer->register_module(
@@ -87,6 +93,9 @@ std::vector<Tensor> ResNet18Encoder::forward(const Tensor& x) {
 }
 
 void ResNet18Encoder::load_pretrained(const StateDict& imagenet, const std::string& source) {
+  DD_CHECK(channels[0] == 64, source,
+           ": ImageNet weights are for a ResNet18 of width 64, but this ", "encoder has width ",
+           channels[0], " (config 'encoder_width')");
   StateDict values;
   const StateDict mine = state_dict();
   for (const auto& [name, t] : imagenet) {

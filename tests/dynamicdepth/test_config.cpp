@@ -34,6 +34,10 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(config_from_json(R"({"width": 100})", "my.json"),
                     Catch::Contains("'width' and 'height' must be multiples of 32"));
   CHECK_THROWS_WITH(config_from_json("{oops", "my.json"), Catch::Contains("my.json: bad JSON"));
+  CHECK_THROWS_WITH(config_from_json(R"({"encoder_width": 2})", "my.json"),
+                    Catch::Contains("'encoder_width' must be in [4, 256], got 2"));
+  CHECK_THROWS_WITH(config_from_json(R"({"decoder_width": 0})", "my.json"),
+                    Catch::Contains("'decoder_width' must be in [1, 64], got 0"));
   Config c;
   CHECK_THROWS_WITH(apply_overrides(c, {"nope=1"}), Catch::Contains("unknown config key 'nope'"));
   CHECK_THROWS_WITH(apply_overrides(c, {"lr"}), Catch::Contains("expected key=value"));

@@ -104,6 +104,31 @@ TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[train
   CHECK(fs::exists(a + "/loss_curves.png"));
 }
 
+TEST_CASE("a narrower model trains and its checkpoint rebuilds the same widths", "[trainer]") {
+  const dd_test::TempDir dir;
+  Config c = tiny_config(dir.path().string());
+  c.encoder_width = 8;
+  c.decoder_width = 4;
+  c.max_steps = 2;
+  Trainer trainer(c, TrainOptions{"", 0, true, {}});
+  CHECK(trainer.run().steps == 2);
+  const std::string ck = (dir.path() / "checkpoint.safetensors").string();
+  const Config stored = checkpoint_config(ck);
+  CHECK(stored.encoder_width == 8);
+  CHECK(stored.decoder_width == 4);
+  Generator gen(1);
+  DynamicDepthModel rebuilt(stored, gen);
+  load_model_weights(ck, rebuilt);
+  // ResNet18's stem at width 8: 8 filters; the reduce conv takes 8 features + 8 bins.
+  CHECK(rebuilt.prior->encoder->conv1->weight.shape() == Shape{8, 3, 7, 7});
+  CHECK(rebuilt.matching->encoder->reduce_conv->weight.shape() == Shape{8, 8 + 8, 3, 3});
+  CHECK(rebuilt.pose->pose->net[1]->weight.shape() == Shape{32, 32, 3, 3});  // 4 x width
+  // A model of the default widths refuses these weights, naming a tensor and both shapes.
+  DynamicDepthModel wide(tiny_config(dir.path().string()), gen);
+  CHECK_THROWS_WITH(load_model_weights(ck, wide),
+                    Catch::Contains(ck) && Catch::Contains("but the module expects"));
+}
+
 TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also across a resume",
           "[trainer]") {
   const std::string a = (fs::temp_directory_path() / "dd_train_lr_a").string();

@@ -1,4 +1,5 @@
 // Module registration, dotted names, train/eval, all-or-nothing state loading.
+#include <array>
 #include <catch2/catch.hpp>
 
 #include "core/autograd.h"
@@ -78,6 +79,28 @@ TEST_CASE("ResNet18 encoder has torchvision's names and parameter count", "[modu
   CHECK(sd.at("layer3.0.conv1.weight").shape() == Shape{256, 128, 3, 3});
   ResNet18Encoder pose_enc(2, gen);
   CHECK(pose_enc.conv1->weight.shape() == Shape{64, 6, 7, 7});
+}
+
+TEST_CASE("a ResNet18 of width w has channels w to 8w and 2724 w^2 + 297 w parameters",
+          "[module]") {
+  // Counting by hand: conv1 3*49*w + bn1 2w; layer1 two blocks of two w->w 3x3 convs and BNs,
+  // 36 w^2 + 8 w; layer2 (w -> 2w, with the 1x1 downsample) 128 w^2 + 20 w; layer3 and layer4
+  // are layer2 at 2w and 4w: 512 w^2 + 40 w and 2048 w^2 + 80 w. At w = 64 that is 11,176,512,
+  // torchvision's count above; at w = 32: 2724 * 1024 + 297 * 32 = 2,798,880.
+  Generator gen(3);
+  ResNet18Encoder enc(1, gen, 32);
+  int64_t count = 0;
+  for (auto& [n, t] : enc.named_parameters()) count += t.numel();
+  CHECK(count == 2798880);
+  CHECK(enc.channels == std::array<int64_t, 5>{32, 32, 64, 128, 256});
+  const auto features = enc.forward(Tensor::rand({1, 3, 64, 64}, gen));
+  CHECK(features[0].shape() == Shape{1, 32, 32, 32});
+  CHECK(features[4].shape() == Shape{1, 256, 2, 2});
+  // ImageNet's weights have width 64's shapes: refused up front, naming the file and the width.
+  ResNet18Encoder full(1, gen);
+  CHECK_THROWS_WITH(enc.load_pretrained(full.state_dict(), "r18.safetensors"),
+                    Catch::Contains("r18.safetensors: ImageNet weights are for a ResNet18 of width "
+                                    "64, but this encoder has width 32"));
 }
 
 TEST_CASE("an N-frame encoder loads ImageNet weights with conv1 repeated and divided by N",

@@ -1,5 +1,6 @@
 // The networks end to end: output shapes, gradients reaching every parameter, and a training step
 // that, repeated, allocates nothing from the system.
+#include <array>
 #include <catch2/catch.hpp>
 
 #include "core/autograd.h"
@@ -32,6 +33,23 @@ TEST_CASE("encoder and depth decoder give Monodepth2's shapes", "[networks]") {
   CHECK_THROWS_WITH(
       enc.forward(Tensor::zeros({1, 6, 64, 64})),
       Catch::Contains("input must be [B, 3, H, W] for 1 frame(s), got [1, 6, 64, 64]"));
+}
+
+TEST_CASE("a narrower encoder and decoder keep Monodepth2's shapes", "[networks]") {
+  Generator gen(5);
+  ResNet18Encoder enc(1, gen, 16);
+  DepthDecoder dec(gen, enc.channels, 4);
+  CHECK(dec.channels == std::array<int64_t, 5>{4, 8, 16, 32, 64});
+  // Level 1's second ConvBlock sees its own 8 channels and the encoder's 1/2-scale map's 16;
+  // level 0 has no skip.
+  CHECK(dec.upconv1[1]->conv->conv->weight.shape() == Shape{8, 8 + 16, 3, 3});
+  CHECK(dec.upconv1[0]->conv->conv->weight.shape() == Shape{4, 4, 3, 3});
+  const auto disps = dec.forward(enc.forward(Tensor::rand({2, 3, 64, 96}, gen)));
+  CHECK(disps[0].shape() == Shape{2, 1, 64, 96});
+  CHECK(disps[3].shape() == Shape{2, 1, 8, 12});
+  PoseDecoder pose(gen, 128, 64);
+  CHECK(pose.net[1]->weight.shape() == Shape{64, 64, 3, 3});
+  CHECK(pose.forward(Tensor::rand({2, 128, 2, 3}, gen)).shape() == Shape{2, 6});
 }
 
 TEST_CASE("pose network: B x 6 outputs at 0.01 scale, gradients reach every parameter",
