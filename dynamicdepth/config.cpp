@@ -57,7 +57,9 @@ const std::map<std::string, Field>& schema() {
       {"num_workers", field(&Config::num_workers)},
       {"encoder_width", field(&Config::encoder_width)},
       {"decoder_width", field(&Config::decoder_width)},
+      {"pose_width", field(&Config::pose_width)},
       {"num_depth_bins", field(&Config::num_depth_bins)},
+      {"depth_binning", field(&Config::depth_binning)},
       {"min_depth", field(&Config::min_depth)},
       {"max_depth", field(&Config::max_depth)},
       {"min_depth_bin", field(&Config::min_depth_bin)},
@@ -182,6 +184,8 @@ void validate(const Config& c) {
   DD_CHECK(c.num_workers >= 0, "config: 'num_workers' must be >= 0, got ", c.num_workers);
   DD_CHECK(c.encoder_width >= 4 && c.encoder_width <= 256,
            "config: 'encoder_width' must be in [4, 256], got ", c.encoder_width);
+  DD_CHECK(c.pose_width >= 4 && c.pose_width <= 256,
+           "config: 'pose_width' must be in [4, 256], got ", c.pose_width);
   DD_CHECK(c.decoder_width >= 1 && c.decoder_width <= 64,
            "config: 'decoder_width' must be in [1, 64], got ", c.decoder_width);
   DD_CHECK(c.num_depth_bins >= 2, "config: 'num_depth_bins' must be >= 2, got ", c.num_depth_bins);
@@ -192,6 +196,8 @@ void validate(const Config& c) {
       "config: 'initial_depth' must be 0 (Monodepth2's initialisation) or inside ('min_depth', "
       "'max_depth'), got ",
       c.initial_depth);
+  DD_CHECK(c.depth_binning == "linear" || c.depth_binning == "inverse",
+           "config: 'depth_binning' must be linear or inverse, got '", c.depth_binning, "'");
   DD_CHECK(c.min_depth_bin > 0 && c.max_depth_bin > c.min_depth_bin,
            "config: need 0 < 'min_depth_bin' < 'max_depth_bin', got ", c.min_depth_bin, " and ",
            c.max_depth_bin);

@@ -32,9 +32,15 @@ struct Config {
   // narrower net trains faster on a CPU; a checkpoint keeps the widths it was trained with.
   int64_t encoder_width = 64;  // ResNet18 stem; the stages have w, w, 2w, 4w, 8w channels
   int64_t decoder_width = 16;  // depth decoder at full resolution; w, 2w, .., 16w by level
+  // The pose net's ResNet18. Narrowing it with the depth encoders stopped training from leaving
+  // its first plateau at 192x64 (docs/METHOD_NOTES.md), so it has a width of its own.
+  int64_t pose_width = 64;
   int64_t num_depth_bins = 96;
   double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range
   double min_depth_bin = 0.1, max_depth_bin = 20.0;  // initial cost-volume bounds (adapted)
+  // Spacing of the hypotheses: "linear" in depth (METHOD.md) or "inverse" (even in disparity,
+  // ManyDepth's depth_binning option; finer near the camera).
+  std::string depth_binning = "linear";
   // Each bound moves as m * old + (1 - m) * new after every step (METHOD.md section 3: 0.99).
   double bins_momentum = 0.99;
   // Depth that the disparity heads output before training (their bias is set to match); 0 keeps

@@ -42,13 +42,16 @@ Tensor zero_poses_to_identity(const Tensor& T, const Tensor& zero) {
 }  // namespace
 
 DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config(cfg) {
-  const NetworkWidths widths{cfg.encoder_width, cfg.decoder_width};
+  const NetworkWidths widths{cfg.encoder_width, cfg.decoder_width, cfg.pose_width};
   prior = register_module("prior", std::make_shared<DepthNet>(gen, widths));
   pose = register_module("pose", std::make_shared<PoseNet>(gen, widths));
   matching = register_module(
       "matching",
       std::make_shared<MatchingNet>(
-          cfg.num_depth_bins, AdaptiveBins{cfg.min_depth_bin, cfg.max_depth_bin}, gen, widths));
+          cfg.num_depth_bins,
+          AdaptiveBins{cfg.min_depth_bin, cfg.max_depth_bin,
+                       cfg.depth_binning == "inverse" ? BinSpacing::kInverse : BinSpacing::kLinear},
+          gen, widths));
   if (cfg.initial_depth > 0) {
     // The sigmoid output s with 1 / (1/max + (1/min - 1/max) s) = initial_depth (METHOD.md 2).
     const double s =

@@ -19,10 +19,9 @@ std::vector<Tensor> DepthNet::forward(const Tensor& image) {
 }
 
 PoseNet::PoseNet(Generator& gen, NetworkWidths widths) {
-  encoder =
-      register_module("encoder", std::make_shared<nn::ResNet18Encoder>(2, gen, widths.encoder));
+  encoder = register_module("encoder", std::make_shared<nn::ResNet18Encoder>(2, gen, widths.pose));
   pose = register_module(
-      "pose", std::make_shared<nn::PoseDecoder>(gen, encoder->channels[4], 4 * widths.encoder));
+      "pose", std::make_shared<nn::PoseDecoder>(gen, encoder->channels[4], 4 * widths.pose));
 }
 
 Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {
@@ -32,7 +31,7 @@ Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {
 }
 
 MatchingEncoder::MatchingEncoder(int64_t bins, AdaptiveBins initial, Generator& gen, int64_t width)
-    : nn::ResNet18Encoder(1, gen, width), num_bins(bins) {
+    : nn::ResNet18Encoder(1, gen, width), num_bins(bins), spacing(initial.spacing) {
   DD_CHECK(bins >= 2, "MatchingEncoder: need at least 2 depth bins, got ", bins);
   auto seq = register_module("reduce_conv", std::make_shared<nn::Module>());
   reduce_conv = seq->register_module(
@@ -53,7 +52,17 @@ void MatchingEncoder::load_pretrained_backbone(const nn::StateDict& imagenet,
 }
 
 Tensor MatchingEncoder::hypotheses() const {
-  return Tensor::linspace(min_depth_bin.item(), max_depth_bin.item(), num_bins);
+  const float lo = min_depth_bin.item(), hi = max_depth_bin.item();
+  if (spacing == BinSpacing::kLinear) return Tensor::linspace(lo, hi, num_bins);
+  // Evenly spaced disparities from 1/hi up to 1/lo, read backwards so depth increases with i.
+  std::vector<float> depths(num_bins);
+  for (int64_t i = 0; i < num_bins; ++i) {
+    const double t = double(num_bins - 1 - i) / double(num_bins - 1);
+    depths[i] = float(1.0 / (1.0 / hi + (1.0 / lo - 1.0 / hi) * t));
+  }
+  depths.front() = lo;  // exact ends, as linspace gives them
+  depths.back() = hi;
+  return Tensor::from_vector(depths, {num_bins});
 }
 
 void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, double momentum) {

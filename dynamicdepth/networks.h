@@ -21,12 +21,13 @@
 
 namespace dd::dynamicdepth {
 
-// Channel widths of the networks (config 'encoder_width', 'decoder_width'). The defaults are
-// METHOD.md's: ResNet18 (stem 64, stages 64..512), Monodepth2's decoder (16..256) and a pose
-// decoder of 256 = 4 x encoder hidden channels.
+// Channel widths of the networks (config 'encoder_width', 'decoder_width', 'pose_width'). The
+// defaults are METHOD.md's: ResNet18 (stem 64, stages 64..512) for both depth nets, Monodepth2's
+// decoder (16..256), and a ResNet18 pose encoder with a decoder of 256 = 4 x pose hidden channels.
 struct NetworkWidths {
-  int64_t encoder = 64;
-  int64_t decoder = 16;
+  int64_t encoder = 64;  // depth prior and multi-frame encoders
+  int64_t decoder = 16;  // their depth decoders
+  int64_t pose = 64;     // pose encoder; the pose decoder has 4 x this many hidden channels
 };
 
 class DepthNet : public nn::Module {
@@ -50,8 +51,13 @@ class PoseNet : public nn::Module {
   std::shared_ptr<nn::PoseDecoder> pose;
 };
 
+// How the hypotheses fill [min_depth, max_depth]: evenly in depth (METHOD.md section 3), or evenly
+// in inverse depth (ManyDepth's depth_binning "inverse"), which puts more of them near the camera.
+enum class BinSpacing { kLinear, kInverse };
+
 struct AdaptiveBins {
   double min_depth = 0.1, max_depth = 20.0;
+  BinSpacing spacing = BinSpacing::kLinear;
 };
 
 class MatchingEncoder : public nn::ResNet18Encoder {
@@ -76,7 +82,8 @@ class MatchingEncoder : public nn::ResNet18Encoder {
   // and the bins keep their values.
   void load_pretrained_backbone(const nn::StateDict& imagenet, const std::string& source);
 
-  // The 96 hypotheses, linearly spaced in [min_depth_bin, max_depth_bin]: [P].
+  // The 96 hypotheses in increasing depth from min_depth_bin to max_depth_bin: [P], linearly
+  // spaced, or with p_i = 1 / (1/max + (1/min - 1/max) (P - 1 - i) / (P - 1)) for kInverse.
   Tensor hypotheses() const;
   // After each training step (METHOD.md section 3): new_min = max(floor, 0.9 * mean over the batch
   // of each sample's minimum D^pr), new_max = 1.1 * mean of the maxima; each bound moves as
@@ -85,6 +92,7 @@ class MatchingEncoder : public nn::ResNet18Encoder {
   void update_bins(const Tensor& prior_depth, double floor = 0.1, double momentum = 0.99);
 
   int64_t num_bins;
+  BinSpacing spacing;
   std::shared_ptr<nn::Conv2d> reduce_conv;  // reduce_conv.0: 3x3, 64 + P -> 64 (w + P -> w), ReLU
   Tensor min_depth_bin, max_depth_bin;      // buffers, shape []
 };

@@ -38,6 +38,8 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
                     Catch::Contains("'encoder_width' must be in [4, 256], got 2"));
   CHECK_THROWS_WITH(config_from_json(R"({"decoder_width": 0})", "my.json"),
                     Catch::Contains("'decoder_width' must be in [1, 64], got 0"));
+  CHECK_THROWS_WITH(config_from_json(R"({"pose_width": 512})", "my.json"),
+                    Catch::Contains("'pose_width' must be in [4, 256], got 512"));
   Config c;
   CHECK_THROWS_WITH(apply_overrides(c, {"nope=1"}), Catch::Contains("unknown config key 'nope'"));
   CHECK_THROWS_WITH(apply_overrides(c, {"lr"}), Catch::Contains("expected key=value"));

@@ -70,6 +70,32 @@ TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[ne
   CHECK(enc.max_depth_bin.item() == Approx(20.218));
 }
 
+TEST_CASE("depth_binning inverse spaces the hypotheses evenly in disparity", "[networks]") {
+  Generator gen(2);
+  // Bounds 1 and 4, four bins: disparities 1/4, 1/2, 3/4, 1 evenly spaced, so depths 4, 2, 4/3, 1,
+  // read in increasing depth: 1, 4/3, 2, 4 (linear spacing would give 1, 2, 3, 4).
+  MatchingEncoder inverse(4, AdaptiveBins{1.0, 4.0, BinSpacing::kInverse}, gen, 8);
+  const std::vector<float> h = inverse.hypotheses().to_vector();
+  REQUIRE(h.size() == 4);
+  CHECK(h[0] == 1.f);
+  CHECK(h[1] == Approx(4.0 / 3.0));
+  CHECK(h[2] == Approx(2.0));
+  CHECK(h[3] == 4.f);
+  MatchingEncoder linear(4, AdaptiveBins{1.0, 4.0}, gen, 8);
+  CHECK(linear.hypotheses().to_vector() == std::vector<float>{1.f, 2.f, 3.f, 4.f});
+  // The config key chooses the spacing; anything else is refused by name.
+  Config c;
+  c.depth_binning = "inverse";
+  c.num_depth_bins = 4;
+  c.min_depth_bin = 1.0;
+  c.max_depth_bin = 4.0;
+  c.encoder_width = c.pose_width = 8;
+  DynamicDepthModel model(c, gen);
+  CHECK(model.matching->encoder->hypotheses().to_vector()[1] == Approx(4.0 / 3.0));
+  CHECK_THROWS_WITH(config_from_json(R"({"depth_binning": "log"})", "cfg.json"),
+                    Catch::Contains("'depth_binning' must be linear or inverse, got 'log'"));
+}
+
 TEST_CASE("bins_momentum of 1 or more is refused by name", "[networks]") {
   CHECK_THROWS_WITH(config_from_json(R"({"bins_momentum": 1.0})", "cfg.json"),
                     Catch::Contains("'bins_momentum' must be in [0, 1)"));

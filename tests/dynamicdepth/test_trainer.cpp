@@ -109,6 +109,7 @@ TEST_CASE("a narrower model trains and its checkpoint rebuilds the same widths",
   Config c = tiny_config(dir.path().string());
   c.encoder_width = 8;
   c.decoder_width = 4;
+  c.pose_width = 16;
   c.max_steps = 2;
   Trainer trainer(c, TrainOptions{"", 0, true, {}});
   CHECK(trainer.run().steps == 2);
@@ -116,13 +117,15 @@ TEST_CASE("a narrower model trains and its checkpoint rebuilds the same widths",
   const Config stored = checkpoint_config(ck);
   CHECK(stored.encoder_width == 8);
   CHECK(stored.decoder_width == 4);
+  CHECK(stored.pose_width == 16);
   Generator gen(1);
   DynamicDepthModel rebuilt(stored, gen);
   load_model_weights(ck, rebuilt);
   // ResNet18's stem at width 8: 8 filters; the reduce conv takes 8 features + 8 bins.
   CHECK(rebuilt.prior->encoder->conv1->weight.shape() == Shape{8, 3, 7, 7});
   CHECK(rebuilt.matching->encoder->reduce_conv->weight.shape() == Shape{8, 8 + 8, 3, 3});
-  CHECK(rebuilt.pose->pose->net[1]->weight.shape() == Shape{32, 32, 3, 3});  // 4 x width
+  CHECK(rebuilt.pose->encoder->conv1->weight.shape() == Shape{16, 6, 7, 7});
+  CHECK(rebuilt.pose->pose->net[1]->weight.shape() == Shape{64, 64, 3, 3});  // 4 x pose_width
   // A model of the default widths refuses these weights, naming a tensor and both shapes.
   DynamicDepthModel wide(tiny_config(dir.path().string()), gen);
   CHECK_THROWS_WITH(load_model_weights(ck, wide),
