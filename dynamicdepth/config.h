@@ -32,8 +32,8 @@ struct Config {
   // narrower net trains faster on a CPU; a checkpoint keeps the widths it was trained with.
   int64_t encoder_width = 64;  // ResNet18 stem; the stages have w, w, 2w, 4w, 8w channels
   int64_t decoder_width = 16;  // depth decoder at full resolution; w, 2w, .., 16w by level
-  // The pose net's ResNet18. Narrowing it with the depth encoders stopped training from leaving
-  // its first plateau at 192x64 (docs/METHOD_NOTES.md), so it has a width of its own.
+  // The pose net's ResNet18, apart from the depth nets': it costs more than both depth encoders
+  // and matters more to how training starts (docs/METHOD_NOTES.md, session 6).
   int64_t pose_width = 64;
   int64_t num_depth_bins = 96;
   double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range

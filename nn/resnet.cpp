@@ -94,8 +94,8 @@ std::vector<Tensor> ResNet18Encoder::forward(const Tensor& x) {
 
 void ResNet18Encoder::load_pretrained(const StateDict& imagenet, const std::string& source) {
   DD_CHECK(channels[0] == 64, source,
-           ": ImageNet weights are for a ResNet18 of width 64, but this ", "encoder has width ",
-           channels[0], " (config 'encoder_width')");
+           ": ImageNet weights are for a ResNet18 of width 64, but this encoder has width ",
+           channels[0], " (config 'encoder_width' or 'pose_width')");
   StateDict values;
   const StateDict mine = state_dict();
   for (const auto& [name, t] : imagenet) {
