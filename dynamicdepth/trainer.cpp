@@ -136,6 +136,12 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   if (!options_.resume.empty()) {
     LoadedCheckpoint ck = load_checkpoint(options_.resume, *model_, *adam_, gen_);
     position_ = ck.position;
+    // Stopping at the step the checkpoint holds is a finished run (nothing to do); an end before
+    // it cannot be honoured without the weights of that step, which are gone.
+    DD_CHECK(position_.step <= total_steps_, options_.resume, ": the run is at step ",
+             position_.step, " but this config ends it at step ", total_steps_,
+             " ('max_steps', or 'epochs' when max_steps is 0): a resume can only end at or after "
+             "the step it starts from");
     if (config_.lr_step_steps == 0) scheduler_->set_epoch(position_.epoch);
     if (position_.frozen) model_->freeze_prior_and_pose(true);
   }

@@ -132,6 +132,20 @@ TEST_CASE("a narrower model trains and its checkpoint rebuilds the same widths",
                     Catch::Contains(ck) && Catch::Contains("but the module expects"));
 }
 
+TEST_CASE("a resume that would end before the checkpoint's step is refused", "[trainer]") {
+  const dd_test::TempDir dir;
+  Config c = tiny_config(dir.path().string());
+  c.max_steps = 2;
+  Trainer(c, TrainOptions{"", 0, true, {}}).run();
+  const std::string ck = (dir.path() / "checkpoint.safetensors").string();
+  // Ending at step 2 again is a finished run: no step, no error.
+  CHECK(Trainer(c, TrainOptions{ck, 0, true, {}}).run().steps == 0);
+  c.max_steps = 1;
+  CHECK_THROWS_WITH(
+      Trainer(c, TrainOptions{ck, 0, true, {}}),
+      Catch::Contains(ck + ": the run is at step 2 but this config ends it at step 1"));
+}
+
 TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also across a resume",
           "[trainer]") {
   const std::string a = (fs::temp_directory_path() / "dd_train_lr_a").string();
