@@ -22,8 +22,22 @@ function(dd_add_test_suite name)
   # entries that follow such a name into one that matches nothing, and a ';' splits one in two.)
   catch_discover_tests(test_${name} TEST_SPEC "~[slow]" TEST_PREFIX "${name}." EXTRA_ARGS --warn NoTests
     PROPERTIES LABELS "${name}")
-  catch_discover_tests(test_${name} TEST_SPEC "[slow]" TEST_PREFIX "${name}.slow." EXTRA_ARGS --warn NoTests
-    PROPERTIES LABELS "slow")
+  # The slow set only for suites that have one: discovering an empty set warns ("contains no
+  # tests!") on every build. The sources are configure dependencies so that a newly tagged case
+  # re-runs this scan.
+  set(has_slow FALSE)
+  foreach(source ${sources})
+    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${source})
+    file(READ ${source} text)
+    string(FIND "${text}" "[slow]" at)
+    if(NOT at EQUAL -1)
+      set(has_slow TRUE)
+    endif()
+  endforeach()
+  if(has_slow)
+    catch_discover_tests(test_${name} TEST_SPEC "[slow]" TEST_PREFIX "${name}.slow." EXTRA_ARGS --warn NoTests
+      PROPERTIES LABELS "slow")
+  endif()
 endfunction()
 
 dd_add_test_suite(core dd_core)
