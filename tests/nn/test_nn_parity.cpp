@@ -1,6 +1,7 @@
-// Parity of the networks with PyTorch: ResNet18Encoder (train, eval, two frames), DepthDecoder,
-// PoseDecoder and Adam against tests/reference/gen_nn_fixtures.py (tests/reference/FORMAT_NN.md),
-// and a weight file made by tools/convert_torch_weights.py loaded by name.
+// Parity of the networks with PyTorch: ResNet18Encoder (train, eval, two frames; and at stem
+// widths 32 and 16), DepthDecoder (and at width 8), PoseDecoder (and with 64 hidden channels) and
+// Adam against tests/reference/gen_nn_fixtures.py (tests/reference/FORMAT_NN.md), and a weight
+// file made by tools/convert_torch_weights.py loaded by name.
 //
 // No weights are stored: every parameter, input and output weight g_i is recomputed here from the
 // hash of tests/reference/nn_reference.py (first checked bit for bit). We run forward, then
@@ -24,7 +25,9 @@
 // 2.5e-6 rms (PoseDecoder); sums 7.3e-6 of their bound's scale. So the bounds leave 2.5x to 7x
 // (forward) and 7x (gradients) of margin for other compilers and thread counts, and are still
 // 1000x tighter than any wiring mistake (a wrong stride, padding, skip connection, BatchNorm
-// mode or gradient term gives errors of order rms).
+// mode or gradient term gives errors of order rms). The narrower networks (width 32 and 16
+// encoders, width-8 depth decoder, 64-channel pose decoder) at their smaller sizes: forward
+// 2.4e-5 rms, gradients 6.0e-5 rms, sums 1.0e-5; at worst 0.10 of a bound (err / bound).
 //
 // Kinks. A ReLU input or max-pool gap closer to its kink than float32's error can be decided the
 // other way by any float32 implementation; that element's gradient then takes the other path,
@@ -38,6 +41,7 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -256,7 +260,10 @@ void hash_parameters(Module& m, const Fixture& f) {
   REQUIRE(ours == theirs);
   for (auto& [name, p] : m.named_parameters()) {
     Tensor t = p;
-    fill_hashed(t, f.meta.at("hashed").at(name));
+    const json& rule = f.meta.at("hashed").at(name);
+    INFO("parameter " << name << ": ours " << t.shape_str());
+    REQUIRE(t.shape() == rule.at("shape").get<Shape>());  // e.g. a network of another width
+    fill_hashed(t, rule);
   }
 }
 
@@ -295,8 +302,10 @@ void check_resnet(const std::string& case_name) {
   INFO("fixture " << f.path);
   const int frames = f.meta.at("num_frames").get<int>();
   const bool training = f.meta.at("training").get<bool>();
+  const int64_t width = f.meta.value("width", int64_t{64});  // stem width; 64 unless the meta says
   dd::Generator gen(1);
-  dd::nn::ResNet18Encoder enc(frames, gen);
+  dd::nn::ResNet18Encoder enc(frames, gen, width);
+  REQUIRE(enc.channels == dd::nn::resnet18_channels(width));
   hash_parameters(enc, f);
   dd::nn::StateDict sd = enc.state_dict();
   const auto bns = f.meta.at("batch_norms").get<std::vector<std::string>>();
@@ -320,6 +329,34 @@ void check_resnet(const std::string& case_name) {
     }
     CHECK(sd.at(bn + ".num_batches_tracked").item() == (training ? 1.f : 0.f));
   }
+}
+
+// A DepthDecoder of the fixture's "width" over encoder maps of "encoder_channels" (absent:
+// Monodepth2's decoder, width 16 over ResNet18's 64, 64, 128, 256, 512).
+void check_depth_decoder(const std::string& case_name) {
+  const Fixture f = load_nn_fixture(case_name);
+  INFO("fixture " << f.path);
+  const auto enc_channels =
+      f.meta.value("encoder_channels", std::array<int64_t, 5>{64, 64, 128, 256, 512});
+  const int64_t width = f.meta.value("width", int64_t{16});
+  dd::Generator gen(2);
+  dd::nn::DepthDecoder dec(gen, enc_channels, width);
+  hash_parameters(dec, f);
+  check_network(dec, f, [&](const std::vector<Tensor>& in) { return dec.forward(in); });
+}
+
+// A PoseDecoder of the fixture's "hidden" channels over "encoder_channels" (absent: Monodepth2's,
+// 512 -> 256).
+void check_pose_decoder(const std::string& case_name) {
+  const Fixture f = load_nn_fixture(case_name);
+  INFO("fixture " << f.path);
+  dd::Generator gen(3);
+  dd::nn::PoseDecoder dec(gen, f.meta.value("encoder_channels", int64_t{512}),
+                          f.meta.value("hidden", int64_t{256}));
+  hash_parameters(dec, f);
+  check_network(dec, f, [&](const std::vector<Tensor>& in) {
+    return std::vector<Tensor>{dec.forward(in[0])};
+  });
 }
 
 }  // namespace
@@ -356,21 +393,37 @@ TEST_CASE("nn parity: the two-frame (6-channel) ResNet18Encoder matches torchvis
 }
 
 TEST_CASE("nn parity: DepthDecoder matches Monodepth2's decoder", "[parity][nn]") {
-  const Fixture f = load_nn_fixture("depth_decoder-train");
-  dd::Generator gen(2);
-  dd::nn::DepthDecoder dec(gen);
-  hash_parameters(dec, f);
-  check_network(dec, f, [&](const std::vector<Tensor>& in) { return dec.forward(in); });
+  check_depth_decoder("depth_decoder-train");
 }
 
 TEST_CASE("nn parity: PoseDecoder matches Monodepth2's pose decoder", "[parity][nn]") {
-  const Fixture f = load_nn_fixture("pose_decoder-train");
-  dd::Generator gen(3);
-  dd::nn::PoseDecoder dec(gen);
-  hash_parameters(dec, f);
-  check_network(dec, f, [&](const std::vector<Tensor>& in) {
-    return std::vector<Tensor>{dec.forward(in[0])};
-  });
+  check_pose_decoder("pose_decoder-train");
+}
+
+// The narrower networks of configs 'encoder_width', 'decoder_width' and 'pose_width', on smaller
+// inputs (batch 2, 36 x 40 for the encoders: odd sizes at every stride down to 2 x 2 at layer4;
+// one 64 x 64 image's maps for the depth decoder, 2 x 2 at the deepest), against the same layouts
+// built in PyTorch (nn_reference.py), with the same tolerances as the full-width cases. (Not 32
+// rows: 1 row at layer4 leaves train-mode BatchNorm 4 values per channel there, so ill-conditioned
+// that torch's own float32 pass misses these bounds by up to 1.2x; at 36 x 40 it reaches 0.17x.)
+TEST_CASE("nn parity: ResNet18Encoder of width 32 in training mode matches PyTorch",
+          "[parity][nn]") {
+  check_resnet("resnet18_w32-train");
+}
+
+TEST_CASE("nn parity: the two-frame ResNet18Encoder of width 16 (the pose encoder) matches PyTorch",
+          "[parity][nn]") {
+  check_resnet("resnet18_w16_2frames-train");
+}
+
+TEST_CASE("nn parity: DepthDecoder of width 8 over the width-32 encoder matches PyTorch",
+          "[parity][nn]") {
+  check_depth_decoder("depth_decoder_w8-train");
+}
+
+TEST_CASE("nn parity: PoseDecoder with 64 hidden channels over 128 input channels matches PyTorch",
+          "[parity][nn]") {
+  check_pose_decoder("pose_decoder_h64-train");
 }
 
 // Three steps of torch.optim.Adam, with exact-zero gradients and gradients near eps. Parameters

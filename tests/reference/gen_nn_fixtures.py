@@ -190,10 +190,15 @@ def hash_params(meta, model, case):
 # ---- the cases ----
 
 
-def resnet_case(case, num_frames, training):
-    model = R.Encoder(num_frames).double()
+def resnet_case(case, num_frames, training, width=64, size=(H, W)):
+    """ResNet18 of stem width `width` on a batch of BATCH images of `size`. The meta holds
+    "width" only for a width other than 64 (the C++ test's default), so that the width-64
+    fixtures stay as they were."""
+    h, w = size
+    model = R.Encoder(num_frames, width).double()
+    extra = OrderedDict() if width == 64 else OrderedDict(width=width)
     meta = new_meta(case, "resnet18", num_frames=num_frames, training=training, momentum=0.1,
-                    eps=1e-5)
+                    eps=1e-5, **extra)
     hash_params(meta, model, case)
     tensors = OrderedDict()
     bns = bn_modules(model)
@@ -201,7 +206,7 @@ def resnet_case(case, num_frames, training):
         # Non-trivial running statistics: the batch statistics of another hashed input (one
         # cumulative-average step makes them exactly that), then perturbed per channel, so that
         # eval-mode activations stay O(1) yet differ from any batch's statistics.
-        calib = R.hash_values(case + ":calibration", (BATCH, 3 * num_frames, H, W), 0.5, 1.0)
+        calib = R.hash_values(case + ":calibration", (BATCH, 3 * num_frames, h, w), 0.5, 1.0)
         for _, m in bns:
             m.momentum = None
         model.train()
@@ -220,7 +225,7 @@ def resnet_case(case, num_frames, training):
                 tensors[f"running_var:{n}"] = m.running_var.clone()
     meta["batch_norms"] = [n for n, _ in bns]
     meta["inputs"] = ["x"]
-    x = hashed(meta, "x", case + ":x", (BATCH, 3 * num_frames, H, W), 0.5, 1.0)  # [0, 1)
+    x = hashed(meta, "x", case + ":x", (BATCH, 3 * num_frames, h, w), 0.5, 1.0)  # [0, 1)
     with torch.no_grad():  # the spelled-out forward (with its kink sites) is torchvision's own
         spelled, own = copy.deepcopy(model).eval(), copy.deepcopy(model).eval()
         for a, b in zip(spelled(x), own.torchvision_forward(x)):
@@ -241,28 +246,53 @@ ENC_SHAPES = [(BATCH, c, H // s, DEC_W // s)
               for c, s in zip((64, 64, 128, 256, 512), (2, 4, 8, 16, 32))]
 
 
-def depth_decoder_case(case):
-    model = R.DepthDecoder().double()
-    meta = new_meta(case, "depth_decoder")
+def enc_shapes(channels, batch, h, w):
+    """The five encoder maps of a batch x 3 x h x w image (h, w multiples of 32, and at least 64:
+    the decoder's reflection padding needs maps of at least 2 x 2)."""
+    return [(batch, c, h // s, w // s) for c, s in zip(channels, (2, 4, 8, 16, 32))]
+
+
+def depth_decoder_case(case, width=16, enc=None, size=None):
+    """Monodepth2's decoder (`width` 16) over the maps of ENC_SHAPES, or for a narrower network
+    over encoder channels `enc` of images of `size` (batch, h, w); then the meta holds "width" and
+    "encoder_channels" (without them the C++ test builds the default DepthDecoder)."""
+    if enc is None:
+        model, shapes, extra = R.DepthDecoder().double(), ENC_SHAPES, OrderedDict()
+    else:
+        model = R.DepthDecoder(enc, width).double()
+        shapes = enc_shapes(enc, *size)
+        extra = OrderedDict(width=width, encoder_channels=list(enc))
+    meta = new_meta(case, "depth_decoder", **extra)
     hash_params(meta, model, case)
     tensors = OrderedDict()
     # Encoder maps are ReLU outputs: non-negative, O(1).
     feats = OrderedDict((f"f{i}", hashed(meta, f"f{i}", f"{case}:f{i}", s, 0.5, 1.0))
-                        for i, s in enumerate(ENC_SHAPES))
+                        for i, s in enumerate(shapes))
     meta["inputs"] = list(feats)
     run_network(case, model, feats, lambda m, i, k: m(list(i.values()), k), True, meta, tensors)
     return meta, tensors
 
 
-def pose_decoder_case(case):
-    model = R.PoseDecoder().double()
-    meta = new_meta(case, "pose_decoder")
+def pose_decoder_case(case, hidden=256, shape=None):
+    """Monodepth2's pose decoder (`hidden` 256) on [2, 512, 2, 7], or with `hidden` channels on
+    an input of `shape`; then the meta holds "hidden" and "encoder_channels" (shape[1])."""
+    if shape is None:
+        model, shape, extra = R.PoseDecoder().double(), ENC_SHAPES[4], OrderedDict()
+    else:
+        model = R.PoseDecoder(shape[1], hidden=hidden).double()
+        extra = OrderedDict(hidden=hidden, encoder_channels=shape[1])
+    meta = new_meta(case, "pose_decoder", **extra)
     hash_params(meta, model, case)
     tensors = OrderedDict()
-    x = hashed(meta, "x", case + ":x", ENC_SHAPES[4], 0.5, 1.0)
+    x = hashed(meta, "x", case + ":x", shape, 0.5, 1.0)
     meta["inputs"] = ["x"]
     run_network(case, model, OrderedDict(x=x), lambda m, i, k: [m(i["x"], k)], True, meta, tensors)
     return meta, tensors
+
+
+def resnet18_channels(width):
+    """nn::resnet18_channels(width): w, w, 2w, 4w, 8w."""
+    return (width, width, 2 * width, 4 * width, 8 * width)
 
 
 def adam_case(case, weight_decay, steps=3):
@@ -322,6 +352,22 @@ CASES = OrderedDict([
     ("resnet18_2frames-train", lambda: resnet_case("resnet18_2frames-train", 2, True)),
     ("depth_decoder-train", lambda: depth_decoder_case("depth_decoder-train")),
     ("pose_decoder-train", lambda: pose_decoder_case("pose_decoder-train")),
+    # The narrower networks (config encoder_width / decoder_width / pose_width), on smaller
+    # images to keep the fixtures small: 36 x 40 for the encoders (rows 18, 9, 5, 3, 2, columns
+    # 20, 10, 5, 3, 2: odd sizes at every stride; 32 rows, 1 at layer4, would leave train-mode
+    # BatchNorm 4 values per channel there, and torch's own float32 pass then misses these
+    # tolerances by up to 1.2x: 36 x 40 brings it to 0.17x),
+    # the maps of one 64 x 64 image for the depth decoder (its smallest size: 2 x 2 at the
+    # deepest map; the decoder has no batch-wise operation, and depth_decoder-train covers
+    # batch 2 and H != W).
+    ("resnet18_w32-train", lambda: resnet_case("resnet18_w32-train", 1, True, 32, (36, 40))),
+    ("resnet18_w16_2frames-train",
+     lambda: resnet_case("resnet18_w16_2frames-train", 2, True, 16, (36, 40))),
+    ("depth_decoder_w8-train",
+     lambda: depth_decoder_case("depth_decoder_w8-train", 8, resnet18_channels(32), (1, 64, 64))),
+    ("pose_decoder_h64-train",
+     lambda: pose_decoder_case("pose_decoder_h64-train", 64,
+                               (BATCH, resnet18_channels(16)[4], 2, 5))),
     ("adam-wd0", lambda: adam_case("adam-wd0", 0.0)),
     ("adam-wd0.01", lambda: adam_case("adam-wd0.01", 1e-2)),
 ])

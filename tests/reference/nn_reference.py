@@ -3,7 +3,8 @@ languages, and reference networks whose state-dict keys are the names of our C++
 
 The reference networks are written here from the papers' descriptions (Monodepth2, Godard et al.
 2019), in plain PyTorch, so that the parity fixtures need nothing but torch and torchvision:
-  - Encoder: torchvision's resnet18 (1 or 2 stacked frames), without the classifier, returning
+  - Encoder: torchvision's resnet18 (1 or 2 stacked frames; or the same layout at a narrower stem
+    width w: stages w, w, 2w, 4w, 8w), without the classifier, returning
     the five maps relu(bn1(conv1(x))), layer1(maxpool(.)), layer2, layer3, layer4 of the
     normalised input (x - 0.45) / 0.225;
   - DepthDecoder: Monodepth2's decoder, modules decoder.0 .. decoder.13 in its insertion order
@@ -171,15 +172,42 @@ class Encoder(nn.Module):
     state-dict keys are torchvision's minus fc.*. forward() spells out torchvision's
     BasicBlock.forward so that every ReLU and the max-pool go through `kinks` (sites "relu",
     "maxpool", "layerL.B.relu1" after bn1 and "layerL.B.relu2" after the residual add);
-    torchvision_forward() is torchvision's own code, to check that the two agree."""
+    torchvision_forward() is torchvision's own code, to check that the two agree.
 
-    def __init__(self, num_frames=1):
+    `width` is the stem width w (nn::resnet18_channels): stages w, w, 2w, 4w, 8w. w = 64 is
+    torchvision's resnet18 itself; another w builds the same layout from torchvision's own
+    BasicBlock, conv1x1 and the stem of torchvision's ResNet (7x7 stride-2 conv without bias, BN,
+    ReLU, 3x3 stride-2 max-pool), registered in the same order under the same names."""
+
+    def __init__(self, num_frames=1, width=64):
         super().__init__()
-        r = torchvision.models.resnet18()
-        if num_frames != 1:
-            r.conv1 = nn.Conv2d(3 * num_frames, 64, kernel_size=7, stride=2, padding=3, bias=False)
-        self.conv1, self.bn1, self.relu, self.maxpool = r.conv1, r.bn1, r.relu, r.maxpool
-        self.layer1, self.layer2, self.layer3, self.layer4 = r.layer1, r.layer2, r.layer3, r.layer4
+        if width == 64:
+            r = torchvision.models.resnet18()
+            if num_frames != 1:
+                r.conv1 = nn.Conv2d(3 * num_frames, 64, kernel_size=7, stride=2, padding=3,
+                                    bias=False)
+            self.conv1, self.bn1, self.relu, self.maxpool = r.conv1, r.bn1, r.relu, r.maxpool
+            self.layer1, self.layer2, self.layer3 = r.layer1, r.layer2, r.layer3
+            self.layer4 = r.layer4
+            return
+        from torchvision.models.resnet import BasicBlock, conv1x1
+
+        self.conv1 = nn.Conv2d(3 * num_frames, width, kernel_size=7, stride=2, padding=3,
+                               bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
+        self.relu = nn.ReLU(inplace=True)
+        self.maxpool = nn.MaxPool2d(kernel_size=3, stride=2, padding=1)
+        inplanes = width
+        for li, (planes, stride) in enumerate(
+                [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)], 1):
+            downsample = None
+            if stride != 1 or inplanes != planes:  # torchvision's ResNet._make_layer
+                downsample = nn.Sequential(conv1x1(inplanes, planes, stride),
+                                           nn.BatchNorm2d(planes))
+            setattr(self, f"layer{li}",
+                    nn.Sequential(BasicBlock(inplanes, planes, stride, downsample),
+                                  BasicBlock(planes, planes)))
+            inplanes = planes
 
     def forward(self, x, kinks=None):
         kinks = kinks or PLAIN
@@ -228,10 +256,11 @@ class ConvBlock(nn.Module):
 
 
 class DepthDecoder(nn.Module):
-    CH = (16, 32, 64, 128, 256)
+    """Channels width * (1, 2, 4, 8, 16): Monodepth2's (16, 32, 64, 128, 256) at width 16."""
 
-    def __init__(self, enc=(64, 64, 128, 256, 512)):
+    def __init__(self, enc=(64, 64, 128, 256, 512), width=16):
         super().__init__()
+        self.CH = tuple(width << i for i in range(5))
         mods, self.up0, self.up1 = [], {}, {}
         for i in range(4, -1, -1):
             cin = enc[4] if i == 4 else self.CH[i + 1]
@@ -260,10 +289,13 @@ class DepthDecoder(nn.Module):
 
 
 class PoseDecoder(nn.Module):
-    def __init__(self, enc=512, outputs=6):
+    """Monodepth2's pose decoder with `hidden` channels (256 there)."""
+
+    def __init__(self, enc=512, outputs=6, hidden=256):
         super().__init__()
-        self.net = nn.ModuleList([nn.Conv2d(enc, 256, 1), nn.Conv2d(256, 256, 3, 1, 1),
-                                  nn.Conv2d(256, 256, 3, 1, 1), nn.Conv2d(256, outputs, 1)])
+        self.net = nn.ModuleList([nn.Conv2d(enc, hidden, 1), nn.Conv2d(hidden, hidden, 3, 1, 1),
+                                  nn.Conv2d(hidden, hidden, 3, 1, 1),
+                                  nn.Conv2d(hidden, outputs, 1)])
 
     def forward(self, x, kinks=None):
         kinks = kinks or PLAIN
