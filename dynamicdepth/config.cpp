@@ -159,8 +159,8 @@ Config resume_config(const Config& stored, const Config& requested, const std::s
   // of the schedule and the cadence of logs, validation and checkpoints (and the loader threads:
   // each sample's augmentation is seeded by its epoch and index, not by the thread that loads it).
   static const std::vector<std::string> kMayChange = {
-      "max_steps",   "epochs",           "log_every",  "val_every",
-      "val_samples", "checkpoint_every", "num_workers"};
+      "max_steps",   "epochs",           "log_every",   "val_every",
+      "val_samples", "checkpoint_every", "num_workers", "out_dir"};
   const json s = json::parse(config_to_json(stored)), r = json::parse(config_to_json(requested));
   for (const auto& [key, value] : s.items()) {
     if (r.at(key) == value) continue;
@@ -168,7 +168,7 @@ Config resume_config(const Config& stored, const Config& requested, const std::s
              ": a resumed run keeps the config it was trained with, but '", key, "' would change",
              " from ", value.dump(), " to ", r.at(key).dump(),
              " (a resume may change only max_steps, epochs, log_every, val_every, val_samples, "
-             "checkpoint_every and num_workers)");
+             "checkpoint_every, num_workers and out_dir)");
   }
   validate(requested);
   return requested;

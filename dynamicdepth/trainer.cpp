@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "core/autograd.h"
+#include "core/file_io.h"
 #include "core/progress.h"
 #include "dynamicdepth/data/cityscapes.h"
 #include "dynamicdepth/data/kitti.h"
@@ -48,6 +49,43 @@ std::string fixed(double v, int digits) {
   s.precision(digits);
   s << v;
   return s.str();
+}
+
+namespace fs = std::filesystem;
+
+// Whether `dir` already holds a run: its checkpoint or its log.
+bool holds_a_run(const std::string& dir) {
+  return fs::exists(fs::path(dir) / "checkpoint.safetensors") ||
+         fs::exists(fs::path(dir) / "log.jsonl");
+}
+
+// The folder a file is in ("." for a bare file name).
+fs::path folder_of(const std::string& file) {
+  const fs::path parent = fs::path(file).parent_path();
+  return parent.empty() ? fs::path(".") : parent;
+}
+
+bool same_folder(const fs::path& a, const fs::path& b) {
+  return fs::weakly_canonical(fs::absolute(a)) == fs::weakly_canonical(fs::absolute(b));
+}
+
+// The log of a resumed run, as if it had never stopped: the lines of the checkpoint's own run up
+// to `step` (a run that went on past its last checkpoint logged steps that will now be taken
+// again), written to out_dir/log.jsonl, so that a resume into another folder has whole curves too.
+void continue_log(const std::string& checkpoint, const std::string& out_dir, int64_t step) {
+  const fs::path source = folder_of(checkpoint) / "log.jsonl";
+  if (!fs::exists(source)) return;
+  std::istringstream in(read_file(source.string()));
+  std::string kept;
+  for (std::string line; std::getline(in, line);) {
+    const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+    if (!j.is_discarded() && j.contains("step") && j["step"].is_number() &&
+        j["step"].get<int64_t>() > step)
+      continue;
+    kept += line + "\n";
+  }
+  fs::create_directories(out_dir);
+  write_file_atomic(out_dir + "/log.jsonl", kept);
 }
 
 }  // namespace
@@ -104,6 +142,15 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   if (!options_.resume.empty())
     config_ = resume_config(checkpoint_config(options_.resume), config, options_.resume);
   dynamicdepth::validate(config_);
+  // Never write over a run: a fresh one needs a folder without one, a resume may go on in its
+  // checkpoint's own folder or move to a folder without one.
+  const bool resumes_in_place =
+      !options_.resume.empty() && same_folder(folder_of(options_.resume), config_.out_dir);
+  DD_CHECK(
+      resumes_in_place || !holds_a_run(config_.out_dir), config_.out_dir,
+      ": already holds a run (checkpoint.safetensors or log.jsonl); continue it with --resume ",
+      (fs::path(config_.out_dir) / "checkpoint.safetensors").string(),
+      " or choose another out_dir");
   omp_set_num_threads(static_cast<int>(config_.threads));
   Generator init(config_.seed);
   model_ = std::make_shared<DynamicDepthModel>(config_, init);
@@ -144,6 +191,7 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
              "the step it starts from");
     if (config_.lr_step_steps == 0) scheduler_->set_epoch(position_.epoch);
     if (position_.frozen) model_->freeze_prior_and_pose(true);
+    continue_log(options_.resume, config_.out_dir, position_.step);
   }
 }
 

@@ -46,6 +46,10 @@ dd_add_test_suite(nn dd_nn)
 dd_add_test_suite(synth dd_synth)
 dd_add_test_suite(data dd_data dd_synth)
 dd_add_test_suite(dynamicdepth dd_dynamicdepth dd_synth)
+# The ddepth program itself, run as a user runs it (tests/cli/test_cli.cpp).
+dd_add_test_suite(cli dd_opencv ${DD_OPENCV_videoio} nlohmann_json::nlohmann_json)
+add_dependencies(test_cli ddepth)
+target_compile_definitions(test_cli PRIVATE DD_DDEPTH="$<TARGET_FILE:ddepth>")
 
 # The equation table of docs/ names existing tests (tests/check_equations_table.cmake).
 add_test(NAME docs.equation_table_names_existing_tests

@@ -5,6 +5,7 @@
 //   4. fits the seven real KITTI frames (copied into data/kitti_tiny with their licence) without
 //      their depth, starting from the synthetic weights, and scores the result against the LiDAR;
 //   5. writes outputs/demo/: metrics.json, tables.md, the curves and the panels.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -31,9 +32,16 @@ using namespace dd::dynamicdepth;
 void train_or_resume(const Config& config, const char* what) {
   const std::string ck = config.out_dir + "/checkpoint.safetensors";
   TrainOptions options;
-  if (fs::exists(ck)) {
-    const Config stored = checkpoint_config(ck);
-    if (config_to_json(stored) == config_to_json(config)) options.resume = ck;
+  if (fs::exists(ck) && config_to_json(checkpoint_config(ck)) == config_to_json(config)) {
+    options.resume = ck;
+  } else if (fs::exists(config.out_dir)) {
+    // A run of another config (or one that died before its first checkpoint): kept, one
+    // generation back, rather than written over.
+    const std::string previous = config.out_dir + ".previous";
+    fs::remove_all(previous);
+    fs::rename(config.out_dir, previous);
+    std::printf("[demo] %s: the earlier run in %s had another config; moved to %s\n", what,
+                config.out_dir.c_str(), previous.c_str());
   }
   std::printf("[demo] %s: %s\n", what, options.resume.empty() ? "training" : "resuming");
   Trainer trainer(config, options);
@@ -133,6 +141,8 @@ Command add_demo(CLI::App& app) {
     // 4. The real KITTI frames: copied with their licence, fitted without their depth.
     if (!fs::exists(a->kitti_copy)) {
       DD_CHECK(fs::exists(a->kitti), a->kitti, ": the KITTI frames to fit are missing");
+      // data/ exists only once the demo rendered into it; with --data elsewhere it may not.
+      fs::create_directories(fs::path(a->kitti_copy).parent_path());
       fs::copy(a->kitti, a->kitti_copy, fs::copy_options::recursive);
     }
     Config kc = config;
@@ -143,7 +153,10 @@ Command add_demo(CLI::App& app) {
     kc.out_dir = a->out + "/kitti_fit";
     kc.max_steps = a->kitti_steps;
     kc.lr_step_steps = 0;  // a short fit from trained weights: the config's learning rate
-    kc.batch_size = 2;
+    // Batches of 2, or 1 when fewer frames than that can be targets (a 3-frame set has one).
+    const int64_t fit_samples = open_dataset(kc, kc.split, true)->size();
+    DD_CHECK(fit_samples >= 1, a->kitti_copy, ": no frame with both neighbours to fit");
+    kc.batch_size = std::min<int64_t>(2, fit_samples);
     kc.val_every = kc.max_steps;
     kc.val_split = "all";
     kc.val_samples = 8;

@@ -122,7 +122,10 @@ Command add_infer(CLI::App& app) {
     cv::VideoCapture video;
     if (!a->video.empty()) {
       DD_CHECK(fs::exists(a->video), a->video, ": no such file");
-      DD_CHECK(video.open(a->video), a->video, ": OpenCV cannot open this video");
+      // FFmpeg first, then OpenCV's own Motion-JPEG reader; not CAP_ANY, whose GStreamer backend
+      // prints pages of warnings for a file it cannot read before failing anyway.
+      DD_CHECK(video.open(a->video, cv::CAP_FFMPEG) || video.open(a->video, cv::CAP_OPENCV_MJPEG),
+               a->video, ": OpenCV cannot open this video (tried FFmpeg and Motion-JPEG)");
     }
     int64_t index = 0;
     auto next_frame = [&](Frame& f) -> bool {

@@ -1,6 +1,7 @@
 // ddepth train: a JSON config (defaults: configs/default.json), --set key=value overrides,
 // --resume a checkpoint.
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 
 #include "core/error.h"
@@ -20,8 +21,9 @@ Command add_train(CLI::App& app) {
   app.add_option("--config", a->config, "JSON config (keys of configs/default.json)");
   app.add_option("--set", a->set, "override one key: --set batch_size=2 --set domd=false");
   app.add_option("--resume", a->resume,
-                 "continue from a checkpoint with its stored config; --set may lengthen the "
-                 "schedule (max_steps, epochs) or change log/val/checkpoint cadence");
+                 "continue from a checkpoint with its stored config, in the checkpoint's folder; "
+                 "--set may lengthen the schedule (max_steps, epochs), change the log/val/"
+                 "checkpoint cadence or move the run to a new out_dir");
   app.add_flag("--quiet", a->quiet, "no progress bar");
   app.footer(
       "Defaults of every key: configs/default.json. Outputs go to out_dir: log.jsonl, "
@@ -35,6 +37,12 @@ Command add_train(CLI::App& app) {
     dynamicdepth::Config config = !a->resume.empty()  ? dynamicdepth::checkpoint_config(a->resume)
                                   : a->config.empty() ? dynamicdepth::Config{}
                                                       : dynamicdepth::load_config(a->config);
+    // A resume goes on in the checkpoint's folder (not the stored out_dir, which may be another
+    // copy of the run) unless --set out_dir names a new one.
+    if (!a->resume.empty()) {
+      const std::string folder = std::filesystem::path(a->resume).parent_path().string();
+      config.out_dir = folder.empty() ? "." : folder;
+    }
     dynamicdepth::apply_overrides(config, a->set);
     dynamicdepth::TrainOptions options;
     options.resume = a->resume;

@@ -38,10 +38,11 @@ ensure_packages() {
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 }
 
+# Arguments go to `cmake --build` (e.g. --target ddepth); without them everything is built.
 configure_and_build() {
   ensure_packages "${BUILD_PACKAGES[@]}"
   cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null
-  cmake --build "$BUILD_DIR" -j "$JOBS"
+  cmake --build "$BUILD_DIR" -j "$JOBS" "$@"
 }
 
 cmd=${1:-help}
@@ -65,7 +66,8 @@ case "$cmd" in
   demo)
     # The main job (tools/cmd_demo.cpp): render the synthetic street, train, evaluate, fit the real
     # KITTI frames, write outputs/demo/. A rerun reuses the data and resumes an unfinished training.
-    configure_and_build
+    # Only the program is built: the tests and benchmarks would take minutes of the demo's 30.
+    configure_and_build --target ddepth
     "$BUILD_DIR/tools/ddepth" demo "$@"
     ;;
   *)

@@ -67,7 +67,12 @@ TEST_CASE("a resume may lengthen the schedule but not change the training", "[co
   CHECK_THROWS_WITH(resume_config(stored, other, "run/checkpoint.safetensors"),
                     Catch::Contains("run/checkpoint.safetensors: a resumed run keeps the config") &&
                         Catch::Contains("'lr' would change from 0.0001 to 0.0003"));
+  // Where the outputs go changes no step: a run may move (the trainer refuses a folder that
+  // holds another run). The data may not.
   Config moved = stored;
   apply_overrides(moved, {"out_dir=elsewhere"});
-  CHECK_THROWS_WITH(resume_config(stored, moved, "ck"), Catch::Contains("'out_dir'"));
+  CHECK(resume_config(stored, moved, "ck").out_dir == "elsewhere");
+  Config data = stored;
+  apply_overrides(data, {"data_path=elsewhere"});
+  CHECK_THROWS_WITH(resume_config(stored, data, "ck"), Catch::Contains("'data_path'"));
 }

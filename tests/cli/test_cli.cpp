@@ -1,0 +1,345 @@
+// The ddepth program end to end: each case runs the real binary (DD_DDEPTH) on a tiny rendered
+// street (5 sequences x 5 frames at 128x64: 3 train, 1 val, 1 test, about half a second) and
+// checks what it writes and what it says, including how it refuses bad input.
+#include <catch2/catch.hpp>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+#include <sstream>
+#include <string>
+
+#include "data/data_test_util.h"
+
+#ifndef DD_DDEPTH
+#error "DD_DDEPTH must name the ddepth binary"
+#endif
+
+namespace {
+
+namespace fs = std::filesystem;
+using dd_test::TempDir;
+
+struct Run {
+  int status = -1;     // the program's exit code
+  std::string output;  // stdout and stderr together
+};
+
+// Runs `ddepth ARGS` in `cwd`, its output captured.
+Run ddepth(const std::string& args, const fs::path& cwd) {
+  const std::string command = "cd '" + cwd.string() + "' && '" DD_DDEPTH "' " + args + " 2>&1";
+  Run r;
+  FILE* pipe = popen(command.c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  std::array<char, 4096> buf{};
+  size_t n = 0;
+  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) r.output.append(buf.data(), n);
+  const int raw = pclose(pipe);
+  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+  return r;
+}
+
+// A tiny street and a config that trains on it in about a second: 64x64, the narrowest nets,
+// batch 2, validation and a checkpoint every 2 steps.
+struct TinyRun {
+  TempDir dir;
+  fs::path data, config;
+
+  TinyRun() {
+    data = dir.path() / "synth";
+    const Run r =
+        ddepth("synth --out synth --sequences 5 --frames 5 --size 128x64 --quiet", dir.path());
+    REQUIRE(r.status == 0);
+    config = dir.path() / "tiny.json";
+    dd_test::write_text(config, R"({"dataset": "synth", "data_path": ")" + data.string() +
+                                    R"(", "width": 64, "height": 64, "batch_size": 2,
+ "encoder_width": 8, "decoder_width": 4, "pose_width": 8, "max_steps": 4, "val_every": 2,
+ "val_samples": 2, "checkpoint_every": 2, "log_every": 1, "min_depth": 0.01,
+ "initial_depth": 0.2, "min_depth_bin": 0.01, "max_depth_bin": 2.0, "seed": 0})");
+  }
+
+  // Trains into `out` (relative to the run's folder) with extra arguments.
+  Run train(const std::string& out, const std::string& extra = "") const {
+    return ddepth("train --quiet --config tiny.json --set out_dir=" + out + " " + extra,
+                  dir.path());
+  }
+};
+
+std::vector<nlohmann::json> read_jsonl(const fs::path& p) {
+  std::vector<nlohmann::json> lines;
+  std::ifstream in(p);
+  for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+  return lines;
+}
+
+int count_files(const fs::path& dir, const std::string& suffix) {
+  int n = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    n += name.size() >= suffix.size() &&
+         name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
+  }
+  return n;
+}
+
+bool says(const Run& r, const std::string& text) {
+  return r.output.find(text) != std::string::npos;
+}
+
+}  // namespace
+
+TEST_CASE("ddepth synth renders the sequences, frames and splits asked for", "[cli]") {
+  TinyRun t;
+  // 5 sequences: one tenth (at least one) each for test and val, the rest train.
+  const auto manifest = nlohmann::json::parse(std::ifstream(t.data / "manifest.json"));
+  CHECK(manifest["split"]["train"].size() == 3);
+  CHECK(manifest["split"]["val"].size() == 1);
+  CHECK(manifest["split"]["test"].size() == 1);
+  CHECK(count_files(t.data / "seq_004" / "rgb", ".png") == 5);
+  const cv::Mat rgb =
+      cv::imread((t.data / "seq_004/rgb/000000.png").string(), cv::IMREAD_UNCHANGED);
+  CHECK(rgb.cols == 128);
+  CHECK(rgb.rows == 64);
+  CHECK(rgb.type() == CV_8UC3);
+  const cv::Mat depth =
+      cv::imread((t.data / "seq_004/depth/000000.png").string(), cv::IMREAD_UNCHANGED);
+  CHECK(depth.type() == CV_16UC1);  // metres x 256
+}
+
+TEST_CASE("ddepth train logs every step and each validation and writes checkpoint and curves",
+          "[cli]") {
+  TinyRun t;
+  const Run r = t.train("run");
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "done after 4 steps"));
+  const fs::path run = t.dir.path() / "run";
+  for (const char* f :
+       {"checkpoint.safetensors", "config.json", "log.jsonl", "loss_curves.png", "val_curves.png"})
+    CHECK(fs::exists(run / f));
+  // log_every 1 and val_every 2 over 4 steps: loss lines for steps 1-4, validation at 2 and 4.
+  std::vector<int64_t> loss_steps, val_steps;
+  for (const auto& j : read_jsonl(run / "log.jsonl")) {
+    (j.contains("val") ? val_steps : loss_steps).push_back(j["step"].get<int64_t>());
+    if (j.contains("loss")) CHECK(std::isfinite(j["loss"]["total"].get<double>()));
+  }
+  CHECK(loss_steps == std::vector<int64_t>{1, 2, 3, 4});
+  CHECK(val_steps == std::vector<int64_t>{2, 4});
+}
+
+TEST_CASE("ddepth train resumes in the checkpoint's folder and keeps the log whole", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  // A copy of the run resumed: it goes on in the copy's folder, the original stays as it was.
+  fs::copy(t.dir.path() / "run", t.dir.path() / "copy", fs::copy_options::recursive);
+  const auto original = read_jsonl(t.dir.path() / "run/log.jsonl");
+  const Run r =
+      ddepth("train --quiet --resume copy/checkpoint.safetensors --set max_steps=6", t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "done after 2 steps"));
+  CHECK(read_jsonl(t.dir.path() / "run/log.jsonl") == original);
+  std::vector<int64_t> loss_steps;
+  for (const auto& j : read_jsonl(t.dir.path() / "copy/log.jsonl"))
+    if (j.contains("loss")) loss_steps.push_back(j["step"].get<int64_t>());
+  CHECK(loss_steps == std::vector<int64_t>{1, 2, 3, 4, 5, 6});
+
+  // Into a new folder with --set out_dir: the log starts with the run's own lines up to step 6.
+  const Run moved = ddepth(
+      "train --quiet --resume copy/checkpoint.safetensors --set max_steps=7 --set out_dir=moved",
+      t.dir.path());
+  INFO(moved.output);
+  REQUIRE(moved.status == 0);
+  loss_steps.clear();
+  for (const auto& j : read_jsonl(t.dir.path() / "moved/log.jsonl"))
+    if (j.contains("loss")) loss_steps.push_back(j["step"].get<int64_t>());
+  CHECK(loss_steps == std::vector<int64_t>{1, 2, 3, 4, 5, 6, 7});
+}
+
+TEST_CASE("ddepth train never writes over a run", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  const std::string before = dd_test::read_all(t.dir.path() / "run/log.jsonl");
+  // A fresh run into the same folder is refused, naming the folder and the way to continue it.
+  const Run again = t.train("run");
+  CHECK(again.status == 1);
+  CHECK(says(again, "run: already holds a run"));
+  CHECK(says(again, "--resume run/checkpoint.safetensors"));
+  // So is a resume into a folder that holds another run.
+  REQUIRE(t.train("other").status == 0);
+  const Run onto = ddepth(
+      "train --quiet --resume run/checkpoint.safetensors --set max_steps=6 --set out_dir=other",
+      t.dir.path());
+  CHECK(onto.status == 1);
+  CHECK(says(onto, "other: already holds a run"));
+  CHECK(dd_test::read_all(t.dir.path() / "run/log.jsonl") == before);
+  // A resume that would end before the checkpoint's step names both steps.
+  const Run back =
+      ddepth("train --quiet --resume run/checkpoint.safetensors --set max_steps=3", t.dir.path());
+  CHECK(back.status == 1);
+  CHECK(says(back, "the run is at step 4 but this config ends it at step 3"));
+}
+
+TEST_CASE("ddepth train refuses a bad config with the file or the key named", "[cli]") {
+  TinyRun t;
+  dd_test::write_text(t.dir.path() / "broken.json", R"({"width": 64,})");
+  const Run json = ddepth("train --quiet --config broken.json", t.dir.path());
+  CHECK(json.status == 1);
+  CHECK(says(json, "broken.json: bad JSON"));
+  const Run missing = ddepth("train --quiet --config nowhere.json", t.dir.path());
+  CHECK(missing.status == 1);
+  CHECK(says(missing, "nowhere.json: cannot open"));
+  const Run unknown = t.train("x", "--set no_such_key=1");
+  CHECK(unknown.status == 1);
+  CHECK(says(unknown, "'no_such_key'"));
+  const Run bad = t.train("x", "--set width=65");
+  CHECK(bad.status == 1);
+  CHECK(says(bad, "'width'"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "x"));  // refused before anything was written
+}
+
+TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tables", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  const Run r =
+      ddepth("eval --checkpoint run/checkpoint.safetensors --breakdown --out ev", t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  // The test split is one sequence of 5 frames: 4 targets (t-1 and t).
+  CHECK(says(r, "4 samples"));
+  const auto m = nlohmann::json::parse(std::ifstream(t.dir.path() / "ev/metrics.json"));
+  for (const char* row : {"final", "prior", "baseline"}) {
+    INFO(row);
+    const double abs_rel = m[row]["abs_rel"].get<double>();
+    CHECK(std::isfinite(abs_rel));
+    CHECK(abs_rel > 0);  // nothing trained for 4 steps is exact
+  }
+  CHECK(fs::exists(t.dir.path() / "ev/tables.md"));
+  CHECK(fs::exists(t.dir.path() / "ev/breakdown.json"));
+  CHECK(dd_test::read_all(t.dir.path() / "ev/tables.md").find("constant baseline") !=
+        std::string::npos);
+}
+
+TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel per target frame",
+          "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  const Run r =
+      ddepth("infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb --out inf",
+             t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  // 5 frames give 4 targets; without masks DOMD is skipped, said once.
+  const fs::path inf = t.dir.path() / "inf";
+  CHECK(count_files(inf, "_panel.png") == 4);
+  CHECK(count_files(inf, "_depth.png") == 4);
+  CHECK(count_files(inf, "_depth16.png") == 4);
+  CHECK(count_files(inf, ".ply") == 4);
+  size_t said = 0, at = 0;
+  while ((at = r.output.find("DOMD is skipped", at)) != std::string::npos) ++said, ++at;
+  CHECK(said == 1);
+  const cv::Mat d16 = cv::imread((inf / "000001_depth16.png").string(), cv::IMREAD_UNCHANGED);
+  CHECK(d16.type() == CV_16UC1);
+  // One vertex per pixel of the network's 64x64 depth map.
+  const std::string ply = dd_test::read_all(inf / "000001.ply");
+  CHECK(ply.rfind("ply\n", 0) == 0);
+  CHECK(ply.find("element vertex 4096\n") != std::string::npos);
+}
+
+TEST_CASE("ddepth infer reads a video file frame by frame", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  // The test sequence as a Motion-JPEG AVI, written by OpenCV's own encoder.
+  const fs::path video = t.dir.path() / "seq.avi";
+  {
+    cv::VideoWriter writer(video.string(), cv::CAP_OPENCV_MJPEG,
+                           cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10, cv::Size(128, 64));
+    REQUIRE(writer.isOpened());
+    for (int k = 0; k < 5; ++k) {
+      char name[64];
+      std::snprintf(name, sizeof name, "synth/seq_004/rgb/%06d.png", k);
+      writer.write(cv::imread((t.dir.path() / name).string()));
+    }
+  }
+  const Run r = ddepth("infer --checkpoint run/checkpoint.safetensors --video seq.avi --out vid",
+                       t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "4 frames at 64x64"));
+  CHECK(count_files(t.dir.path() / "vid", "_panel.png") == 4);
+  CHECK(fs::exists(t.dir.path() / "vid/frame_000001_panel.png"));
+}
+
+TEST_CASE("ddepth infer refuses missing, truncated and corrupt inputs with the file named",
+          "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  const fs::path d = t.dir.path();
+  const std::string ck = dd_test::read_all(d / "run/checkpoint.safetensors");
+  dd_test::write_text(d / "cut.safetensors", ck.substr(0, ck.size() / 2));
+  dd_test::write_text(d / "bad.png", "not a png");
+  dd_test::write_text(d / "bad.avi", std::string(2000, 'x'));
+  const std::string frame = "synth/seq_004/rgb/000000.png";
+
+  const Run cut = ddepth("infer --checkpoint cut.safetensors --pair " + frame + " " + frame, d);
+  CHECK(cut.status == 1);
+  CHECK(says(cut, "cut.safetensors:"));
+  const Run none =
+      ddepth("infer --checkpoint nowhere.safetensors --pair " + frame + " " + frame, d);
+  CHECK(none.status == 1);
+  CHECK(says(none, "nowhere.safetensors"));
+  const Run png =
+      ddepth("infer --checkpoint run/checkpoint.safetensors --pair " + frame + " bad.png", d);
+  CHECK(png.status == 1);
+  CHECK(says(png, "bad.png: cannot decode"));
+  const Run avi = ddepth("infer --checkpoint run/checkpoint.safetensors --video bad.avi", d);
+  CHECK(avi.status == 1);
+  CHECK(says(avi, "bad.avi: OpenCV cannot open this video"));
+  const Run folder = ddepth("infer --checkpoint run/checkpoint.safetensors --folder synth", d);
+  CHECK(folder.status == 1);
+  CHECK(says(folder, "synth: needs at least two frames, found 0"));
+}
+
+TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
+  TempDir dir;
+  // One default of each, as CLI11 prints it (NAME TEXT=default).
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"synth", "--sequences INT=40"},
+      {"eval", "--out TEXT=outputs/eval"},
+      {"infer", "--out TEXT=outputs/infer"},
+      {"demo", "--config TEXT=configs/demo.json"},
+      {"train", "--resume"}};
+  for (const auto& [command, shown] : cases) {
+    INFO(command);
+    const Run r = ddepth(command + " --help", dir.path());
+    CHECK(r.status == 0);
+    CHECK(says(r, shown));
+  }
+}
+
+TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json", "[cli]") {
+  TinyRun t;
+  // From a folder without data/: the demo makes what it needs (the KITTI copy included). The
+  // frames to fit are the three KITTI raw frames of the data tests, in kitti_tiny's layout.
+  const Run r = ddepth("demo --data synth --config tiny.json --kitti '" DD_TEST_DATA_DIR
+                       "/kitti_raw' --kitti-steps 1 --out out",
+                       t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  const auto m = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
+  // The shape issue 5 asks for.
+  for (const char* row : {"final", "prior", "baseline"}) {
+    INFO(row);
+    CHECK(std::isfinite(m[row]["abs_rel"].get<double>()));
+    CHECK(std::isfinite(m[row]["abs_rel_dynamic"].get<double>()));
+  }
+  CHECK(std::isfinite(m["kitti_abs_rel"].get<double>()));
+  CHECK(m["seconds"].get<double>() > 0);
+  CHECK(fs::exists(t.dir.path() / "data/kitti_tiny"));
+  CHECK(fs::exists(t.dir.path() / "out/tables.md"));
+  CHECK(count_files(t.dir.path() / "out/panels", ".png") > 0);
+}
