@@ -342,4 +342,17 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   CHECK(fs::exists(t.dir.path() / "data/kitti_tiny"));
   CHECK(fs::exists(t.dir.path() / "out/tables.md"));
   CHECK(count_files(t.dir.path() / "out/panels", ".png") > 0);
+
+  // Run again with another config: the earlier training is kept, one generation back.
+  const std::string first = dd_test::read_all(t.dir.path() / "out/train/checkpoint.safetensors");
+  dd_test::write_text(t.dir.path() / "tiny2.json",
+                      dd_test::read_all(t.config).replace(
+                          dd_test::read_all(t.config).find("\"seed\": 0"), 9, "\"seed\": 1"));
+  const Run again = ddepth("demo --data synth --config tiny2.json --kitti '" DD_TEST_DATA_DIR
+                           "/kitti_raw' --kitti-steps 1 --out out",
+                           t.dir.path());
+  INFO(again.output);
+  REQUIRE(again.status == 0);
+  CHECK(says(again, "had another config; moved to out/train.previous"));
+  CHECK(dd_test::read_all(t.dir.path() / "out/train.previous/checkpoint.safetensors") == first);
 }
