@@ -146,11 +146,14 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   // checkpoint's own folder or move to a folder without one.
   const bool resumes_in_place =
       !options_.resume.empty() && same_folder(folder_of(options_.resume), config_.out_dir);
-  DD_CHECK(
-      resumes_in_place || !holds_a_run(config_.out_dir), config_.out_dir,
-      ": already holds a run (checkpoint.safetensors or log.jsonl); continue it with --resume ",
-      (fs::path(config_.out_dir) / "checkpoint.safetensors").string(),
-      " or choose another out_dir");
+  if (!resumes_in_place && holds_a_run(config_.out_dir)) {
+    const fs::path ck = fs::path(config_.out_dir) / "checkpoint.safetensors";
+    DD_CHECK(!fs::exists(ck), config_.out_dir, ": already holds a run; continue it with --resume ",
+             ck.string(), " or choose another out_dir");
+    DD_CHECK(false, config_.out_dir,
+             ": already holds the log.jsonl of a run that stopped before its first checkpoint; "
+             "remove it or choose another out_dir");
+  }
   omp_set_num_threads(static_cast<int>(config_.threads));
   Generator init(config_.seed);
   model_ = std::make_shared<DynamicDepthModel>(config_, init);

@@ -177,6 +177,11 @@ TEST_CASE("ddepth train never writes over a run", "[cli]") {
   CHECK(onto.status == 1);
   CHECK(says(onto, "other: already holds a run"));
   CHECK(dd_test::read_all(t.dir.path() / "run/log.jsonl") == before);
+  // A folder with only the log of a run that died before its first checkpoint.
+  dd_test::write_text(t.dir.path() / "dead/log.jsonl", "{}\n");
+  const Run dead = t.train("dead");
+  CHECK(dead.status == 1);
+  CHECK(says(dead, "dead: already holds the log.jsonl of a run that stopped before its first"));
   // A resume that would end before the checkpoint's step names both steps.
   const Run back =
       ddepth("train --quiet --resume run/checkpoint.safetensors --set max_steps=3", t.dir.path());
