@@ -311,13 +311,14 @@ TEST_CASE("ddepth infer refuses missing, truncated and corrupt inputs with the f
 
 TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
   TempDir dir;
-  // One default of each, as CLI11 prints it (NAME TEXT=default).
+  // One default of each, as CLI11 prints it (NAME TEXT=default); train's keys have theirs in the
+  // config file its footer names.
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"synth", "--sequences INT=40"},
       {"eval", "--out TEXT=outputs/eval"},
       {"infer", "--out TEXT=outputs/infer"},
       {"demo", "--config TEXT=configs/demo.json"},
-      {"train", "--resume"}};
+      {"train", "Defaults of every key: configs/default.json"}};
   for (const auto& [command, shown] : cases) {
     INFO(command);
     const Run r = ddepth(command + " --help", dir.path());
