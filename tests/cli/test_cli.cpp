@@ -3,15 +3,19 @@
 // checks what it writes and what it says, including how it refuses bad input.
 #include <catch2/catch.hpp>
 
+#include <sys/wait.h>  // WIFEXITED, WEXITSTATUS of pclose
+
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
-#include <sstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "data/data_test_util.h"
 
