@@ -1,5 +1,6 @@
 #include "dynamicdepth/checkpoint.h"
 
+#include <filesystem>
 #include <sstream>
 
 #include "nn/safetensors.h"
@@ -73,6 +74,11 @@ LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn:
   rng >> gen.engine();
   DD_CHECK(!rng.fail(), path, ": checkpoint metadata 'rng' is not a generator state");
   return out;
+}
+
+std::string checkpoint_folder(const std::string& path) {
+  const std::string parent = std::filesystem::path(path).parent_path().string();
+  return parent.empty() ? "." : parent;
 }
 
 Config checkpoint_config(const std::string& path) {

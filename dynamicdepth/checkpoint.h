@@ -37,6 +37,8 @@ LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn:
                                  Generator& gen);
 // Only the stored config (to build the model before loading).
 Config checkpoint_config(const std::string& path);
+// The folder a checkpoint is in ("." for a bare file name): where a resume goes on by default.
+std::string checkpoint_folder(const std::string& path);
 // Only the model's weights (for eval and infer), from a checkpoint or a plain weights file.
 void load_model_weights(const std::string& path, nn::Module& model);
 

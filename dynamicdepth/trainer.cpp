@@ -59,12 +59,6 @@ bool holds_a_run(const std::string& dir) {
          fs::exists(fs::path(dir) / "log.jsonl");
 }
 
-// The folder a file is in ("." for a bare file name).
-fs::path folder_of(const std::string& file) {
-  const fs::path parent = fs::path(file).parent_path();
-  return parent.empty() ? fs::path(".") : parent;
-}
-
 bool same_folder(const fs::path& a, const fs::path& b) {
   return fs::weakly_canonical(fs::absolute(a)) == fs::weakly_canonical(fs::absolute(b));
 }
@@ -73,7 +67,7 @@ bool same_folder(const fs::path& a, const fs::path& b) {
 // to `step` (a run that went on past its last checkpoint logged steps that will now be taken
 // again), written to out_dir/log.jsonl, so that a resume into another folder has whole curves too.
 void continue_log(const std::string& checkpoint, const std::string& out_dir, int64_t step) {
-  const fs::path source = folder_of(checkpoint) / "log.jsonl";
+  const fs::path source = fs::path(checkpoint_folder(checkpoint)) / "log.jsonl";
   if (!fs::exists(source)) return;
   std::istringstream in(read_file(source.string()));
   std::string kept;
@@ -145,7 +139,7 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   // Never write over a run: a fresh one needs a folder without one, a resume may go on in its
   // checkpoint's own folder or move to a folder without one.
   const bool resumes_in_place =
-      !options_.resume.empty() && same_folder(folder_of(options_.resume), config_.out_dir);
+      !options_.resume.empty() && same_folder(checkpoint_folder(options_.resume), config_.out_dir);
   if (!resumes_in_place && holds_a_run(config_.out_dir)) {
     const fs::path ck = fs::path(config_.out_dir) / "checkpoint.safetensors";
     DD_CHECK(!fs::exists(ck), config_.out_dir, ": already holds a run; continue it with --resume ",

@@ -1,7 +1,6 @@
 // ddepth train: a JSON config (defaults: configs/default.json), --set key=value overrides,
 // --resume a checkpoint.
 #include <cstdio>
-#include <filesystem>
 #include <memory>
 
 #include "core/error.h"
@@ -39,10 +38,7 @@ Command add_train(CLI::App& app) {
                                                       : dynamicdepth::load_config(a->config);
     // A resume goes on in the checkpoint's folder (not the stored out_dir, which may be another
     // copy of the run) unless --set out_dir names a new one.
-    if (!a->resume.empty()) {
-      const std::string folder = std::filesystem::path(a->resume).parent_path().string();
-      config.out_dir = folder.empty() ? "." : folder;
-    }
+    if (!a->resume.empty()) config.out_dir = dynamicdepth::checkpoint_folder(a->resume);
     dynamicdepth::apply_overrides(config, a->set);
     dynamicdepth::TrainOptions options;
     options.resume = a->resume;
