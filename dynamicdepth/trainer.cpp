@@ -82,6 +82,36 @@ void continue_log(const std::string& checkpoint, const std::string& out_dir, int
   write_file_atomic(out_dir + "/log.jsonl", kept);
 }
 
+// Where a training step's time goes, averaged over the steps since the last log line: waiting
+// for the batch, the forward pass with the losses, the backward pass, the finite checks of the
+// loss terms and gradients, and Adam with the bins update. Written to log.jsonl as ms_per_step.
+class StepTimes {
+ public:
+  enum Part { Data, Forward, Backward, Checks, Optimizer, kParts };
+  void start() { last_ = std::chrono::steady_clock::now(); }
+  void lap(Part part) {
+    const auto now = std::chrono::steady_clock::now();
+    ms_[part] += std::chrono::duration<double, std::milli>(now - last_).count();
+    last_ = now;
+  }
+  void step_done() { ++steps_; }
+  nlohmann::json take() {
+    static const char* const names[kParts] = {"data", "forward", "backward", "checks", "optimizer"};
+    nlohmann::json j = nlohmann::json::object();
+    for (int p = 0; p < kParts; ++p) {
+      j[names[p]] = steps_ > 0 ? ms_[p] / double(steps_) : 0.0;
+      ms_[p] = 0;
+    }
+    steps_ = 0;
+    return j;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point last_;
+  double ms_[kParts] = {};
+  int64_t steps_ = 0;
+};
+
 }  // namespace
 
 void check_finite(const std::string& what, float value, int64_t step) {
@@ -288,6 +318,7 @@ TrainSummary Trainer::run() {
   if (!options_.quiet) bar = std::make_unique<ProgressBar>("train", total_steps_, "step");
   model_->train();
   int64_t steps_this_run = 0;
+  StepTimes times;
   auto save = [&] { save_checkpoint(checkpoint, *model_, *adam_, config_, position_, gen_); };
 
   while (position_.step < total_steps_) {
@@ -295,7 +326,10 @@ TrainSummary Trainer::run() {
     data::Batch batch;
     for (int64_t k = 0; k < position_.batch; ++k) loader.next(batch);  // resume mid-epoch
     bool epoch_done = true;
-    while (position_.step < total_steps_ && loader.next(batch)) {
+    while (position_.step < total_steps_) {
+      times.start();
+      if (!loader.next(batch)) break;
+      times.lap(StepTimes::Data);
       const Phase phase = phase_for(position_.step);
       apply_phase(phase);
       // Step k (from 0) runs at base_lr * gamma^(k / lr_step_steps), as torch's StepLR stepped
@@ -303,16 +337,22 @@ TrainSummary Trainer::run() {
       if (config_.lr_step_steps > 0) scheduler_->set_epoch(position_.step);
       adam_->zero_grad();
       StepResult r = model_->training_step(batch, phase, gen_);
+      times.lap(StepTimes::Forward);
       for (const auto& [name, t] : r.terms)
         check_finite("loss term '" + name + "'", t.item(), position_.step);
+      times.lap(StepTimes::Checks);
       r.total.backward();
+      times.lap(StepTimes::Backward);
       for (const auto& [name, p] : model_->named_parameters()) {
         if (!p.grad().defined()) continue;
         check_finite("the gradient of '" + name + "'", sum(p.grad()).item(), position_.step);
       }
+      times.lap(StepTimes::Checks);
       adam_->step();
       model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth,
                                              config_.bins_momentum);
+      times.lap(StepTimes::Optimizer);
+      times.step_done();
       position_.step++;
       position_.batch++;
       steps_this_run++;
@@ -329,6 +369,7 @@ TrainSummary Trainer::run() {
             {"min_depth_bin", model_->matching->encoder->min_depth_bin.item()},
             {"max_depth_bin", model_->matching->encoder->max_depth_bin.item()},
             {"samples_per_s", double(steps_this_run * config_.batch_size) / secs},
+            {"ms_per_step", times.take()},
             {"loss", terms}};
         std::ofstream(config_.out_dir + "/log.jsonl", std::ios::app) << j.dump() << "\n";
       }

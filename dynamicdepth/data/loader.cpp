@@ -1,5 +1,8 @@
 #include "dynamicdepth/data/loader.h"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <algorithm>
 #include <numeric>
 
@@ -14,6 +17,18 @@ uint64_t splitmix64(uint64_t x) {
   x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
   x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
   return x ^ (x >> 31);
+}
+
+// The training step keeps every core busy with OpenMP threads that split each op evenly, so a
+// loader thread that takes one of those cores makes the whole team wait for the thread it
+// displaced. At the idle priority it runs where a core would otherwise idle (serial stretches of
+// the step, OpenMP threads asleep between ops), and on a whole core once the trainer blocks
+// waiting for its batch. Measured: training steps 4.5 % shorter (docs/BENCHMARKS.md, section 3).
+// Best effort: where the policy is refused the worker keeps the normal one.
+void lower_priority(std::thread& t) {
+  sched_param param{};
+  param.sched_priority = 0;
+  pthread_setschedparam(t.native_handle(), SCHED_IDLE, &param);
 }
 
 }  // namespace
@@ -35,7 +50,10 @@ DataLoader::DataLoader(std::shared_ptr<const Dataset> dataset, const LoaderOptio
   DD_CHECK(num_batches_ > 0, "DataLoader: ", dataset_->name(), " has ", n,
            " samples, fewer than one batch of ", B, " (drop_last)");
   start_epoch(0);
-  for (int w = 0; w < options_.workers; ++w) workers_.emplace_back([this] { worker_loop(); });
+  for (int w = 0; w < options_.workers; ++w) {
+    workers_.emplace_back([this] { worker_loop(); });
+    lower_priority(workers_.back());
+  }
 }
 
 DataLoader::~DataLoader() {

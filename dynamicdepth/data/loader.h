@@ -13,7 +13,9 @@
 // Bounded: at most `prefetch` batches are built or waiting beyond the one the trainer holds.
 // Errors: an exception in a worker (a file that became unreadable) is rethrown by next().
 // Threads: the workers use plain loops and OpenCV only, never the engine's OpenMP ops, so they do
-// not start OpenMP teams that would fight the training step for the two cores.
+// not start OpenMP teams that would fight the training step for the two cores, and they run at
+// the idle scheduling priority (SCHED_IDLE), so that they fill the step's idle moments rather
+// than take a core from its OpenMP team.
 #pragma once
 
 #include <condition_variable>

@@ -129,7 +129,15 @@ TEST_CASE("ddepth train logs every step and each validation and writes checkpoin
   std::vector<int64_t> loss_steps, val_steps;
   for (const auto& j : read_jsonl(run / "log.jsonl")) {
     (j.contains("val") ? val_steps : loss_steps).push_back(j["step"].get<int64_t>());
-    if (j.contains("loss")) CHECK(std::isfinite(j["loss"]["total"].get<double>()));
+    if (!j.contains("loss")) continue;
+    CHECK(std::isfinite(j["loss"]["total"].get<double>()));
+    // Where the step's time went: every part is there, and a step cannot run without a forward
+    // and a backward pass.
+    const auto& ms = j["ms_per_step"];
+    for (const char* part : {"data", "forward", "backward", "checks", "optimizer"})
+      CHECK(ms[part].get<double>() >= 0.0);
+    CHECK(ms["forward"].get<double>() > 0.0);
+    CHECK(ms["backward"].get<double>() > 0.0);
   }
   CHECK(loss_steps == std::vector<int64_t>{1, 2, 3, 4});
   CHECK(val_steps == std::vector<int64_t>{2, 4});

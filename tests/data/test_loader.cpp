@@ -1,5 +1,6 @@
 // Batching and the background prefetch workers: shapes, order, determinism whatever the worker
 // count, epochs, errors from workers; and (hidden, [.bench]) the loading speed.
+#include <sched.h>
 #include <catch2/catch.hpp>
 
 #include <chrono>
@@ -152,6 +153,32 @@ TEST_CASE("loader: an error in a worker reaches next() with the file named", "[l
   CHECK_FALSE(loader.next(b));
   CHECK_THROWS_WITH(DataLoader(ds, opts(5, true, true, 2, 4, 0)),
                     "DataLoader: synthetic has 4 samples, fewer than one batch of 5 (drop_last)");
+}
+
+// The workers run at the idle scheduling priority so that they do not take a core from the
+// training step's OpenMP team (loader.h); the calling thread keeps its own policy.
+TEST_CASE("loader: worker threads run at the idle scheduling priority", "[loader]") {
+  TempDir tmp;
+  dd_test::write_synthetic(tmp.path(), 1, 6, 32, 16);
+  const auto ds = layout_dataset(tmp, false);
+  // The threads of this process by policy, from /proc/self/task.
+  auto count_policy = [](int policy) {
+    int n = 0;
+    for (const auto& task : fs::directory_iterator("/proc/self/task")) {
+      const pid_t tid = pid_t(std::stol(task.path().filename().string()));
+      if (sched_getscheduler(tid) == policy) ++n;
+    }
+    return n;
+  };
+  REQUIRE(count_policy(SCHED_IDLE) == 0);
+  for (int workers : {1, 2}) {
+    DataLoader loader(ds, opts(1, false, true, workers, 1, 0));
+    CHECK(count_policy(SCHED_IDLE) == workers);  // set by the constructor, before any work
+    Batch b;
+    REQUIRE(loader.next(b));
+    CHECK(sched_getscheduler(0) == SCHED_OTHER);
+  }
+  CHECK(count_policy(SCHED_IDLE) == 0);  // the workers are gone with their loader
 }
 
 // Loading speed at 416x128, batch 4, training augmentation (a [slow] test: tools/run.sh test-slow,
