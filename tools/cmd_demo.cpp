@@ -2,8 +2,9 @@
 //   1. renders the default synthetic street into data/synth (unless it is there);
 //   2. trains DynamicDepth on it (configs/demo.json; a rerun resumes an interrupted training);
 //   3. evaluates D_t, D^pr and the constant baseline on the synthetic test split;
-//   4. fits the seven real KITTI frames (copied into data/kitti_tiny with their licence) without
-//      their depth, starting from the synthetic weights, and scores the result against the LiDAR;
+//   4. fits the seven real KITTI frames (copied into data/kitti_tiny with their licence before
+//      anything else, so that a missing folder fails at once) without their depth, starting from
+//      the synthetic weights, and scores the result against the LiDAR;
 //   5. writes outputs/demo/: metrics.json, tables.md, the curves and the panels.
 #include <algorithm>
 #include <chrono>
@@ -78,14 +79,46 @@ std::function<void(const data::Batch&, const Prediction&)> panel_writer(const st
   };
 }
 
+struct DemoArgs {
+  std::string out = "outputs/demo", data = "data/synth", config = "configs/demo.json";
+  std::string kitti = "../shared/data/kitti_tiny", kitti_copy = "data/kitti_tiny";
+  int64_t kitti_steps = 60;
+};
+
+// The KITTI fit's config, from the synthetic training's: the seven frames copied (with their
+// licence) into kitti_copy unless they are there, opened once to find how many can be targets.
+Config kitti_fit_config(const DemoArgs& a, const Config& config, const std::string& checkpoint) {
+  if (!fs::exists(a.kitti_copy)) {
+    DD_CHECK(fs::exists(a.kitti), a.kitti, " (", fs::absolute(a.kitti).lexically_normal().string(),
+             "): the KITTI frames to fit are missing; the demo reads them from beside the "
+             "repository (run it from the repository's root) or from --kitti DIR");
+    // data/ exists only once the demo rendered into it; with --data elsewhere it may not.
+    fs::create_directories(fs::path(a.kitti_copy).parent_path());
+    fs::copy(a.kitti, a.kitti_copy, fs::copy_options::recursive);
+  }
+  Config kc = config;
+  kc.dataset = "kitti";
+  kc.data_path = a.kitti_copy;
+  kc.gt_depth = "{root}/{date}/{drive}/proj_depth/velodyne/image_0{cam}/{frame}.png";
+  kc.init_from = checkpoint;
+  kc.out_dir = a.out + "/kitti_fit";
+  kc.max_steps = a.kitti_steps;
+  kc.lr_step_steps = 0;  // a short fit from trained weights: the config's learning rate
+  // Batches of 2, or 1 when fewer frames than that can be targets (a 3-frame set has one).
+  const int64_t fit_samples = open_dataset(kc, kc.split, true)->size();
+  DD_CHECK(fit_samples >= 1, a.kitti_copy, ": no frame with both neighbours to fit");
+  kc.batch_size = std::min<int64_t>(2, fit_samples);
+  kc.val_every = kc.max_steps;
+  kc.val_split = "all";
+  kc.val_samples = 8;
+  kc.checkpoint_every = kc.max_steps;
+  return kc;
+}
+
 }  // namespace
 
 Command add_demo(CLI::App& app) {
-  struct Args {
-    std::string out = "outputs/demo", data = "data/synth", config = "configs/demo.json";
-    std::string kitti = "../shared/data/kitti_tiny", kitti_copy = "data/kitti_tiny";
-    int64_t kitti_steps = 60;
-  };
+  using Args = DemoArgs;
   auto a = std::make_shared<Args>();
   app.add_option("--out", a->out, "output folder")->capture_default_str();
   app.add_option("--data", a->data, "synthetic data set (rendered when missing)")
@@ -97,6 +130,13 @@ Command add_demo(CLI::App& app) {
       ->capture_default_str();
   return [a]() {
     const auto start = std::chrono::steady_clock::now();
+    // 0. What the demo needs from outside, checked before twenty minutes of rendering and training
+    //    rather than after them: the training config and the KITTI frames to fit (copied now).
+    Config config = load_config(a->config);
+    config.data_path = a->data;
+    config.out_dir = a->out + "/train";
+    const std::string checkpoint = config.out_dir + "/checkpoint.safetensors";
+    const Config kc = kitti_fit_config(*a, config, checkpoint);
     fs::create_directories(a->out + "/panels");
 
     // 1. The synthetic street.
@@ -113,11 +153,7 @@ Command add_demo(CLI::App& app) {
     }
 
     // 2. Training on it.
-    Config config = load_config(a->config);
-    config.data_path = a->data;
-    config.out_dir = a->out + "/train";
     train_or_resume(config, "synthetic training");
-    const std::string checkpoint = config.out_dir + "/checkpoint.safetensors";
 
     // 3. The synthetic test split.
     Generator gen(0);
@@ -138,29 +174,7 @@ Command add_demo(CLI::App& app) {
                        });
     const auto synth_rows = standard_rows(se.final_depth, se.prior, se.baseline);
 
-    // 4. The real KITTI frames: copied with their licence, fitted without their depth.
-    if (!fs::exists(a->kitti_copy)) {
-      DD_CHECK(fs::exists(a->kitti), a->kitti, ": the KITTI frames to fit are missing");
-      // data/ exists only once the demo rendered into it; with --data elsewhere it may not.
-      fs::create_directories(fs::path(a->kitti_copy).parent_path());
-      fs::copy(a->kitti, a->kitti_copy, fs::copy_options::recursive);
-    }
-    Config kc = config;
-    kc.dataset = "kitti";
-    kc.data_path = a->kitti_copy;
-    kc.gt_depth = "{root}/{date}/{drive}/proj_depth/velodyne/image_0{cam}/{frame}.png";
-    kc.init_from = checkpoint;
-    kc.out_dir = a->out + "/kitti_fit";
-    kc.max_steps = a->kitti_steps;
-    kc.lr_step_steps = 0;  // a short fit from trained weights: the config's learning rate
-    // Batches of 2, or 1 when fewer frames than that can be targets (a 3-frame set has one).
-    const int64_t fit_samples = open_dataset(kc, kc.split, true)->size();
-    DD_CHECK(fit_samples >= 1, a->kitti_copy, ": no frame with both neighbours to fit");
-    kc.batch_size = std::min<int64_t>(2, fit_samples);
-    kc.val_every = kc.max_steps;
-    kc.val_split = "all";
-    kc.val_samples = 8;
-    kc.checkpoint_every = kc.max_steps;
+    // 4. The real KITTI frames (copied in step 0), fitted without their depth.
     train_or_resume(kc, "KITTI fitting (no depth used)");
     DynamicDepthModel kmodel(kc, gen);
     load_model_weights(kc.out_dir + "/checkpoint.safetensors", kmodel);

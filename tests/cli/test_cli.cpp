@@ -374,3 +374,27 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   CHECK(says(again, "had another config; moved to out/train.previous"));
   CHECK(dd_test::read_all(t.dir.path() / "out/train.previous/checkpoint.safetensors") == first);
 }
+
+TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") {
+  TinyRun t;
+  // A KITTI folder that is not there: refused at once, naming it and the option, with nothing
+  // rendered or trained (the synthetic set 'fresh' would be rendered first otherwise).
+  const Run r =
+      ddepth("demo --data fresh --config tiny.json --kitti nowhere --out out", t.dir.path());
+  INFO(r.output);
+  CHECK(r.status != 0);
+  CHECK(says(r, "nowhere ("));
+  CHECK(says(r, "the KITTI frames to fit are missing"));
+  CHECK(says(r, "--kitti DIR"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "out/train"));
+  // A config that is not there: the same, before the KITTI copy is made.
+  const Run c = ddepth("demo --data fresh --config missing.json --kitti '" DD_TEST_DATA_DIR
+                       "/kitti_raw' --out out",
+                       t.dir.path());
+  INFO(c.output);
+  CHECK(c.status != 0);
+  CHECK(says(c, "missing.json"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "data/kitti_tiny"));
+}
