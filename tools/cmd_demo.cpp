@@ -118,8 +118,7 @@ Config kitti_fit_config(const DemoArgs& a, const Config& config, const std::stri
 }  // namespace
 
 Command add_demo(CLI::App& app) {
-  using Args = DemoArgs;
-  auto a = std::make_shared<Args>();
+  auto a = std::make_shared<DemoArgs>();
   app.add_option("--out", a->out, "output folder")->capture_default_str();
   app.add_option("--data", a->data, "synthetic data set (rendered when missing)")
       ->capture_default_str();
