@@ -15,7 +15,11 @@ command -v debootstrap >/dev/null ||
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends debootstrap >/dev/null
 
 cleanup() {
-  mountpoint -q "$ROOT_DIR/proc" && umount "$ROOT_DIR/proc"
+  # Never delete through a mounted /proc: leave the folder if the unmount fails.
+  if mountpoint -q "$ROOT_DIR/proc" && ! umount "$ROOT_DIR/proc"; then
+    echo "fresh_install_time.sh: could not unmount $ROOT_DIR/proc; $ROOT_DIR is left" >&2
+    return
+  fi
   rm -rf "$ROOT_DIR"
 }
 trap cleanup EXIT
