@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
 #include <vector>
 
 #include "core/error.h"
@@ -16,6 +18,18 @@
 #include "tools/commands.h"
 
 namespace dd::tools {
+namespace {
+
+// Which pixels the dynamic-object rows (Table 2) are over. A run trained with mask_dir keeps it
+// in its checkpoint's config, so its evaluation uses those masks too unless told otherwise; say
+// so, since a run trained on the moving instances alone would otherwise be compared, unnoticed,
+// over other pixels than a run on the semantic classes.
+std::string dynamic_masks_source(const dynamicdepth::Config& c) {
+  if (!c.mask_dir.empty()) return "mask_dir " + c.mask_dir;
+  return c.dataset == "synth" ? "semantic classes" : "none";
+}
+
+}  // namespace
 
 Command add_eval(CLI::App& app) {
   struct Args {
@@ -80,8 +94,24 @@ Command add_eval(CLI::App& app) {
       }
       write_file_atomic(a->out + "/breakdown.json", dynamicdepth::breakdown_json(sets));
     }
+    const std::string masks = dynamic_masks_source(config);
+    if (!config.mask_dir.empty()) {
+      const std::string line =
+          "Dynamic objects are the masks of " + masks +
+          (config.dataset == "synth" ? " (--set mask_dir= evaluates on the semantic classes)"
+                                     : "") +
+          "\n";
+      text += "\n" + line;
+      markdown += "\n" + line;
+    }
     std::printf("%s", text.c_str());
-    dynamicdepth::write_report_json(a->out + "/metrics.json", rows);
+    // The rows (report.h's layout), and what produced them.
+    nlohmann::ordered_json j = nlohmann::ordered_json::parse(dynamicdepth::report_json(rows));
+    j["dynamic_masks"] = masks;
+    j["checkpoint"] = a->checkpoint;
+    j["split"] = a->split;
+    j["config"] = nlohmann::ordered_json::parse(dynamicdepth::config_to_json(config));
+    write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
     write_file_atomic(a->out + "/tables.md", markdown);
     std::printf("%lld samples in %.1f s; results in %s/metrics.json and tables.md\n",
                 static_cast<long long>(e.samples), e.seconds, a->out.c_str());

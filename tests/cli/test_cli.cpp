@@ -239,6 +239,40 @@ TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tab
   CHECK(fs::exists(t.dir.path() / "ev/breakdown.json"));
   CHECK(dd_test::read_all(t.dir.path() / "ev/tables.md").find("constant baseline") !=
         std::string::npos);
+  // metrics.json says what produced it; the dynamic objects are the renderer's classes.
+  CHECK(m["dynamic_masks"] == "semantic classes");
+  CHECK(m["split"] == "test");
+  CHECK(m["config"]["width"] == 64);
+}
+
+TEST_CASE("ddepth eval names the masks its dynamic-object rows are over", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  // Masks that mark every pixel dynamic (13, the Cityscapes train id of "car", a segmenter's
+  // output) at the path the loader looks for: mask_dir plus the image's path under the root.
+  const fs::path masks = t.dir.path() / "all_dynamic";
+  for (const auto& seq : fs::directory_iterator(t.data)) {
+    if (!fs::is_directory(seq.path() / "rgb")) continue;
+    for (const auto& f : fs::directory_iterator(seq.path() / "rgb")) {
+      const cv::Mat rgb = cv::imread(f.path().string());
+      const fs::path out = masks / seq.path().filename() / "rgb" / f.path().filename();
+      fs::create_directories(out.parent_path());
+      REQUIRE(cv::imwrite(out.string(), cv::Mat(rgb.size(), CV_8UC1, cv::Scalar(13))));
+    }
+  }
+  const Run r = ddepth(
+      "eval --checkpoint run/checkpoint.safetensors --set mask_dir=" + masks.string() + " --out ev",
+      t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "Dynamic objects are the masks of mask_dir " + masks.string()));
+  CHECK(says(r, "--set mask_dir= evaluates on the semantic classes"));
+  const auto m = nlohmann::json::parse(std::ifstream(t.dir.path() / "ev/metrics.json"));
+  CHECK(m["dynamic_masks"] == "mask_dir " + masks.string());
+  // Every pixel is dynamic, and Table 2 reuses each image's median ratio, so it repeats Table 1.
+  CHECK(m["final"]["images_dynamic"] == 4);
+  CHECK(m["final"]["abs_rel_dynamic"].get<double>() ==
+        Approx(m["final"]["abs_rel"].get<double>()).epsilon(1e-12));
 }
 
 TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel per target frame",
