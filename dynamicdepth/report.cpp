@@ -6,7 +6,6 @@
 #include <set>
 
 #include "core/error.h"
-#include "core/file_io.h"
 
 namespace dd::dynamicdepth {
 
@@ -112,10 +111,6 @@ std::string report_json(const std::vector<ReportRow>& rows) {
     j[row.key] = o;
   }
   return j.dump(2) + "\n";
-}
-
-void write_report_json(const std::string& path, const std::vector<ReportRow>& rows) {
-  write_file_atomic(path, report_json(rows));
 }
 
 }  // namespace dd::dynamicdepth

@@ -38,9 +38,9 @@ std::string format_table(const std::vector<ReportRow>& rows, bool dynamic, Table
 // Both tables, all pixels first.
 std::string format_report(const std::vector<ReportRow>& rows, TableFormat format);
 
-// The JSON text (indented by 2); keys must be unique and non-empty.
+// The JSON text (indented by 2); keys must be unique and non-empty. `ddepth eval` and `ddepth
+// demo` write it with what produced the rows beside them (the config; eval also the checkpoint,
+// the split and the masks of the dynamic-object rows).
 std::string report_json(const std::vector<ReportRow>& rows);
-// Writes report_json atomically; errors name the file.
-void write_report_json(const std::string& path, const std::vector<ReportRow>& rows);
 
 }  // namespace dd::dynamicdepth
