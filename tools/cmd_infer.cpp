@@ -128,6 +128,9 @@ Command add_infer(CLI::App& app) {
                a->video, ": OpenCV cannot open this video (tried FFmpeg and Motion-JPEG)");
     }
     int64_t index = 0;
+    cv::Size first_size;  // every frame of a run must have the first one's size
+    std::string first_name;
+    std::string missing_mask;  // the first mask file that --masks did not have
     auto next_frame = [&](Frame& f) -> bool {
       if (video.isOpened()) {
         if (!video.read(f.bgr) || f.bgr.empty()) return false;
@@ -139,11 +142,25 @@ Command add_infer(CLI::App& app) {
         const std::string& p = paths[index++];
         f.bgr = data::read_bgr8(p);
         f.name = fs::path(p).stem().string();
+        // Frames of different sizes are not one camera's sequence: resizing each to the network's
+        // input would pair them with one set of intrinsics and give a silently wrong depth.
+        if (first_name.empty()) {
+          first_size = f.bgr.size();
+          first_name = p;
+        }
+        DD_CHECK(f.bgr.size() == first_size, p, ": frame is ", f.bgr.cols, "x", f.bgr.rows,
+                 ", but ", first_name, " is ", first_size.width, "x", first_size.height);
       }
       f.mask = cv::Mat();
       if (!a->masks.empty()) {
         const std::string mp = a->masks + "/" + f.name + ".png";
-        if (fs::exists(mp)) f.mask = data::read_labels(mp, "mask");
+        if (fs::exists(mp)) {
+          f.mask = data::read_labels(mp, "mask");
+          DD_CHECK(f.mask.size() == f.bgr.size(), mp, ": mask is ", f.mask.cols, "x", f.mask.rows,
+                   ", its frame ", f.bgr.cols, "x", f.bgr.rows);
+        } else if (missing_mask.empty()) {
+          missing_mask = mp;
+        }
       }
       return true;
     };
@@ -157,7 +174,12 @@ Command add_infer(CLI::App& app) {
       const Tensor I_prev = to_tensor(prev.bgr, W, H), I_t = to_tensor(cur.bgr, W, H);
       const bool masks = !prev.mask.empty() && !cur.mask.empty();
       if (!masks && !said_no_masks) {
-        std::fprintf(stderr, "ddepth infer: no masks for these frames: DOMD is skipped\n");
+        if (missing_mask.empty())
+          std::fprintf(stderr, "ddepth infer: no masks for these frames: DOMD is skipped\n");
+        else
+          std::fprintf(stderr,
+                       "ddepth infer: no mask %s: DOMD is skipped where a mask is missing\n",
+                       missing_mask.c_str());
         said_no_masks = true;
       }
       const auto t0 = std::chrono::steady_clock::now();

@@ -120,12 +120,14 @@ ImageInfo probe_image(const std::string& path, const std::string& what) {
 }
 
 cv::Mat read_bgr8(const std::string& path) {
+  require_file(path, "image");  // OpenCV says only "cannot decode" for a missing file
   cv::Mat m = cv::imread(path, cv::IMREAD_COLOR);
   if (m.empty()) fail("image", path, "cannot decode");
   return m;
 }
 
 cv::Mat read_u16(const std::string& path, const std::string& what) {
+  require_file(path, what);
   cv::Mat m = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (m.empty()) fail(what, path, "cannot decode");
   if (m.type() != CV_16UC1) fail(what, path, "is not a 16-bit single-channel PNG");
@@ -133,6 +135,7 @@ cv::Mat read_u16(const std::string& path, const std::string& what) {
 }
 
 cv::Mat read_labels(const std::string& path, const std::string& what) {
+  require_file(path, what);
   cv::Mat m = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (m.empty()) fail(what, path, "cannot decode");
   if (m.channels() != 1) {

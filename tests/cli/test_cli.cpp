@@ -12,6 +12,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 #include <string>
 #include <utility>
@@ -347,12 +348,60 @@ TEST_CASE("ddepth infer refuses missing, truncated and corrupt inputs with the f
       ddepth("infer --checkpoint run/checkpoint.safetensors --pair " + frame + " bad.png", d);
   CHECK(png.status == 1);
   CHECK(says(png, "bad.png: cannot decode"));
+  // A missing frame is named as missing, not as undecodable.
+  const Run gone =
+      ddepth("infer --checkpoint run/checkpoint.safetensors --pair " + frame + " gone.png", d);
+  CHECK(gone.status == 1);
+  CHECK(says(gone, "image gone.png: missing file"));
   const Run avi = ddepth("infer --checkpoint run/checkpoint.safetensors --video bad.avi", d);
   CHECK(avi.status == 1);
   CHECK(says(avi, "bad.avi: OpenCV cannot open this video"));
   const Run folder = ddepth("infer --checkpoint run/checkpoint.safetensors --folder synth", d);
   CHECK(folder.status == 1);
   CHECK(says(folder, "synth: needs at least two frames, found 0"));
+}
+
+TEST_CASE("ddepth infer refuses frames and masks whose sizes do not match", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  const fs::path d = t.dir.path();
+  const cv::Mat frame = cv::imread((d / "synth/seq_004/rgb/000000.png").string());
+  REQUIRE(!frame.empty());
+  cv::Mat half;
+  cv::resize(frame, half, cv::Size(frame.cols / 2, frame.rows / 2));
+  REQUIRE(cv::imwrite((d / "half.png").string(), half));
+  // A pair of different sizes: the second frame is named with both sizes.
+  const Run pair = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --pair synth/seq_004/rgb/000000.png "
+      "half.png",
+      d);
+  CHECK(pair.status == 1);
+  CHECK(says(pair, "half.png: frame is " + std::to_string(half.cols) + "x" +
+                       std::to_string(half.rows) + ", but synth/seq_004/rgb/000000.png is " +
+                       std::to_string(frame.cols) + "x" + std::to_string(frame.rows)));
+  // Masks at half the frames' size.
+  fs::create_directories(d / "frames");
+  fs::create_directories(d / "small_masks");
+  for (const char* name : {"000000", "000001"}) {
+    fs::copy_file(d / "synth/seq_004/rgb" / (std::string(name) + ".png"),
+                  d / "frames" / (std::string(name) + ".png"));
+    REQUIRE(cv::imwrite((d / "small_masks" / (std::string(name) + ".png")).string(),
+                        cv::Mat(half.rows, half.cols, CV_8UC1, cv::Scalar(0))));
+  }
+  const Run mask = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder frames --masks small_masks", d);
+  CHECK(mask.status == 1);
+  CHECK(says(mask, "small_masks/000000.png: mask is " + std::to_string(half.cols) + "x" +
+                       std::to_string(half.rows)));
+  // One mask missing: DOMD is skipped and the missing file is named.
+  fs::remove(d / "small_masks/000001.png");
+  REQUIRE(cv::imwrite((d / "small_masks/000000.png").string(),
+                      cv::Mat(frame.rows, frame.cols, CV_8UC1, cv::Scalar(0))));
+  const Run gap = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder frames --masks small_masks", d);
+  INFO(gap.output);
+  CHECK(gap.status == 0);
+  CHECK(says(gap, "no mask small_masks/000001.png: DOMD is skipped where a mask is missing"));
 }
 
 TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
