@@ -309,9 +309,15 @@ KittiRawDataset::KittiRawDataset(const KittiOptions& o) : Dataset("kitti", o), k
         }
       }
     }
-    if (refs.empty())
-      fail("root " + o.root + ": no drive with frames (expected YYYY_MM_DD/*_sync/image_0c/data/*" +
-           o.image_ext + ")");
+    if (refs.empty()) {
+      std::string dirs, offsets;
+      for (int cam : o.cams)
+        dirs += (dirs.empty() ? "image_0" : " or image_0") + std::to_string(cam);
+      for (int off : o.offsets)
+        if (off != 0) offsets += (offsets.empty() ? "" : ", ") + std::to_string(off);
+      fail("root " + o.root + ": no frame that has its neighbours (offsets " + offsets +
+           ") under YYYY_MM_DD/*_sync/" + dirs + "/data/*" + o.image_ext);
+    }
   }
 
   std::map<std::string, KittiCamera> cameras;

@@ -490,6 +490,13 @@ TEST_CASE("kitti: missing depth, scans, masks and oxts fail at open", "[kitti][e
   o.masks.dir.clear();
   o.root = (tmp.path() / "nothing").string();
   CHECK_THROWS_WITH(KittiRawDataset(o), "kitti: root " + o.root + ": missing folder");
+  // A root whose drive has a single frame: no target has both of its neighbours.
+  TempDir one;
+  make_tree(one.path(), 1);
+  o.root = one.str();
+  CHECK_THROWS_WITH(KittiRawDataset(o), "kitti: root " + o.root +
+                                            ": no frame that has its neighbours (offsets -1, 1) "
+                                            "under YYYY_MM_DD/*_sync/image_02/data/*.png");
 }
 
 TEST_CASE("image_io: header probe reads PNG and JPEG sizes without decoding", "[kitti]") {
