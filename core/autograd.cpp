@@ -6,6 +6,7 @@
 #include <unordered_set>
 
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 namespace {
@@ -116,6 +117,7 @@ void run_backward(const Tensor& root, const Tensor& gradient, bool retain_graph)
            " for a root of shape ", root.shape_str());
 
   NoGradGuard no_grad;  // backward closures record nothing
+  const profile::BackwardPass backward_pass;
   if (root.is_leaf()) {
     accumulate_into_leaf(root.impl(), seed);
     return;
@@ -136,7 +138,11 @@ void run_backward(const Tensor& root, const Tensor& gradient, bool retain_graph)
              g.shape_str(), " for an output of shape ", shape_str(node->out_shape));
     Needs needs(node->inputs.size());
     for (size_t i = 0; i < needs.size(); ++i) needs[i] = node->inputs[i].needed();
-    Grads input_grads = node->backward(g, needs);
+    Grads input_grads;
+    {
+      const profile::Scope profile_scope(node->name);
+      input_grads = node->backward(g, needs);
+    }
     DD_CHECK(input_grads.size() == node->inputs.size(), "backward: '", node->name, "' returned ",
              input_grads.size(), " gradients for ", node->inputs.size(), " inputs");
     if (!retain_graph) node->release();

@@ -8,6 +8,7 @@
 #include "core/autograd.h"
 #include "core/kernels/strided.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
@@ -313,6 +314,7 @@ Tensor Tensor::contiguous() const {
 }
 
 Tensor Tensor::clone() const {
+  const profile::Scope profile_scope("copy");
   Tensor out = empty(shape());
   strided_copy(out, *this);
   record("clone", out, {*this}, [](const Tensor& g, const Needs&) { return Grads{g}; });

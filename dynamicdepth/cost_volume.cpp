@@ -12,6 +12,7 @@
 #include "core/autograd.h"
 #include "core/ops.h"
 #include "core/plane_sweep.h"
+#include "core/profile.h"
 #include "geometry/convert.h"
 
 namespace dd::dynamicdepth {
@@ -191,6 +192,7 @@ Tensor occlusion_mask(const Tensor& O_s, const Tensor& pos, float threshold) {
 
 FilledCost fill_cost_volume(const Tensor& raw, const Tensor& missing, const Tensor& occluded,
                             int radius) {
+  const profile::Scope profile_scope("fill_cost_volume");
   DD_CHECK(raw.dim() == 4, "fill_cost_volume: raw must be [B, P, h, w], got ", raw.shape_str());
   check_volume(missing, raw.shape(), "fill_cost_volume", "missing");
   if (occluded.defined()) check_volume(occluded, raw.shape(), "fill_cost_volume", "occluded");

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "core/profile.h"
 #include "geometry/convert.h"
 
 namespace dd::dynamicdepth {
@@ -238,6 +239,7 @@ void check_mat(const Tensor& x, int64_t B, const char* name) {
 DomdResult domd(const Tensor& I_t, const Tensor& I_s, const Tensor& S_t, const Tensor& S_s,
                 const Tensor& depth_t, const Tensor& T_ts, const Tensor& K, const Tensor& inv_K,
                 const DomdOptions& options) {
+  const profile::Scope profile_scope("domd");
   DD_CHECK(I_t.dim() == 4, "domd: I_t must be [B, C, H, W], got ", I_t.shape_str());
   DD_CHECK(I_s.shape() == I_t.shape(), "domd: I_s must have I_t's shape ", I_t.shape_str(),
            ", got ", I_s.shape_str());

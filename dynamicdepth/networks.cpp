@@ -4,6 +4,7 @@
 
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd::dynamicdepth {
 
@@ -66,6 +67,7 @@ Tensor MatchingEncoder::hypotheses() const {
 }
 
 void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, double momentum) {
+  const profile::Scope profile_scope("update_bins");
   DD_CHECK(prior_depth.dim() == 4 && prior_depth.size(1) == 1,
            "MatchingEncoder::update_bins: depth must be [B, 1, H, W], got ",
            prior_depth.shape_str());

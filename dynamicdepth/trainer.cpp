@@ -13,6 +13,7 @@
 
 #include "core/autograd.h"
 #include "core/file_io.h"
+#include "core/profile.h"
 #include "core/progress.h"
 #include "dynamicdepth/data/cityscapes.h"
 #include "dynamicdepth/data/kitti.h"
@@ -319,6 +320,9 @@ TrainSummary Trainer::run() {
   model_->train();
   int64_t steps_this_run = 0;
   StepTimes times;
+  profile::reset();
+  double profiled_seconds = 0;  // wall time of the profiled steps, data wait included
+  int64_t profiled_steps = 0;
   auto save = [&] { save_checkpoint(checkpoint, *model_, *adam_, config_, position_, gen_); };
 
   while (position_.step < total_steps_) {
@@ -327,6 +331,9 @@ TrainSummary Trainer::run() {
     for (int64_t k = 0; k < position_.batch; ++k) loader.next(batch);  // resume mid-epoch
     bool epoch_done = true;
     while (position_.step < total_steps_) {
+      const bool profiling = options_.profile && steps_this_run >= 1;
+      profile::set_enabled(profiling);
+      const auto step_start = std::chrono::steady_clock::now();
       times.start();
       if (!loader.next(batch)) break;
       times.lap(StepTimes::Data);
@@ -353,6 +360,12 @@ TrainSummary Trainer::run() {
                                              config_.bins_momentum);
       times.lap(StepTimes::Optimizer);
       times.step_done();
+      if (profiling) {
+        profile::set_enabled(false);
+        profiled_seconds +=
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
+        profiled_steps++;
+      }
       position_.step++;
       position_.batch++;
       steps_this_run++;
@@ -403,8 +416,21 @@ TrainSummary Trainer::run() {
     position_.batch = 0;
     if (config_.lr_step_steps == 0) scheduler_->step();
   }
+  profile::set_enabled(false);  // a step left early (end of data) may still have it on
   if (bar) bar->finish();
   save();
+  if (options_.profile && profiled_steps > 0) {
+    summary.profile = config_.out_dir + "/profile.md";
+    const std::string text =
+        "# Where a training step's time goes\n\n" + std::to_string(profiled_steps) +
+        " steps (steps " + std::to_string(position_.step - profiled_steps + 1) + "-" +
+        std::to_string(position_.step) + "), " + fixed(profiled_seconds * 1e3 / profiled_steps, 1) +
+        " ms a step of wall time, " + std::to_string(config_.threads) +
+        " threads. Times are exclusive (an op called inside another is charged to itself); "
+        "'(backward)' is the op's backward closure and the ops it calls.\n\n" +
+        profile::markdown_table(profile::rows(), profiled_seconds, profiled_steps);
+    write_file_atomic(summary.profile, text);
+  }
   write_curves();
   summary.steps = steps_this_run;
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -33,6 +33,9 @@ struct TrainOptions {
   bool quiet = false;            // no progress bar
   // Called after validation with the step and the validation abs_rel of D_t (for the demo).
   std::function<void(int64_t, double)> on_validation;
+  // Time every op of the training steps (core/profile.h) and write out_dir/profile.md; the first
+  // step of the run is left out (it allocates what the later steps reuse).
+  bool profile = false;
 };
 
 struct TrainSummary {
@@ -41,6 +44,7 @@ struct TrainSummary {
   double samples_per_second = 0;
   std::string checkpoint;
   bool interrupted = false;
+  std::string profile;  // out_dir/profile.md when TrainOptions::profile, else ""
 };
 
 class Trainer {

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "core/autograd.h"
+#include "core/profile.h"
 
 namespace dd::nn {
 
@@ -18,6 +19,7 @@ Adam::Adam(NamedTensors params, AdamOptions options) : options_(options) {
 }
 
 void Adam::step() {
+  const profile::Scope profile_scope("adam");
   NoGradGuard no_grad;
   // Per-step scalars in double, then rounded once to float for the loop.
   const double b1d = options_.beta1, b2d = options_.beta2;

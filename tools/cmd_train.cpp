@@ -14,7 +14,7 @@ Command add_train(CLI::App& app) {
   struct Args {
     std::string config, resume;
     std::vector<std::string> set;
-    bool quiet = false;
+    bool quiet = false, profile = false;
   };
   auto a = std::make_shared<Args>();
   app.add_option("--config", a->config, "JSON config (keys of configs/default.json)");
@@ -24,6 +24,9 @@ Command add_train(CLI::App& app) {
                  "--set may lengthen the schedule (max_steps, epochs), change the log/val/"
                  "checkpoint cadence or move the run to a new out_dir");
   app.add_flag("--quiet", a->quiet, "no progress bar");
+  app.add_flag("--profile", a->profile,
+               "time every op of the training steps (the first left out) and write "
+               "out_dir/profile.md: ms a step, share, GFLOP/s");
   app.footer(
       "Defaults of every key: configs/default.json. Outputs go to out_dir: log.jsonl, "
       "checkpoint.safetensors, loss_curves.png, val_curves.png.");
@@ -43,11 +46,13 @@ Command add_train(CLI::App& app) {
     dynamicdepth::TrainOptions options;
     options.resume = a->resume;
     options.quiet = a->quiet;
+    options.profile = a->profile;
     dynamicdepth::Trainer trainer(config, options);
     const dynamicdepth::TrainSummary s = trainer.run();
     std::printf("%s after %lld steps in %.1f s (%.2f samples/s); checkpoint %s\n",
                 s.interrupted ? "interrupted" : "done", static_cast<long long>(s.steps), s.seconds,
                 s.samples_per_second, s.checkpoint.c_str());
+    if (!s.profile.empty()) std::printf("profile of the steps: %s\n", s.profile.c_str());
     return 0;
   };
 }

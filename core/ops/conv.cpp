@@ -5,11 +5,13 @@
 #include "core/kernels/conv.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
 Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in, int stride,
               int padding, int dilation) {
+  const profile::Scope profile_scope("conv2d");
   DD_CHECK(x_in.dim() == 4, "conv2d: input must be 4-d [N, Cin, H, W], got ", x_in.shape_str());
   DD_CHECK(weight_in.dim() == 4, "conv2d: weight must be 4-d [Cout, Cin, kH, kW], got ",
            weight_in.shape_str());
@@ -40,24 +42,30 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   const Tensor x = x_in.detach().contiguous(), w = weight_in.detach().contiguous();
   const Tensor b = bias_in.defined() ? bias_in.detach().contiguous() : Tensor();
   Tensor out = Tensor::empty({s.N, Cout, s.Ho(), s.Wo()});
+  // 2 FLOPs per multiply-add; each of the forward, dx and dW is one such product.
+  const double flops = 2.0 * double(s.N) * double(Cout) * double(s.Ho()) * double(s.Wo()) *
+                       double(s.Cin) * double(s.kH) * double(s.kW);
+  profile::add_flops(flops);
   conv2d_forward(x.data(), w.data(), b.defined() ? b.data() : nullptr, out.data(), s);
 
   // What backward will read: x for dW, W for dx (dy comes in; db needs neither).
   const Tensor x_saved = weight_in.requires_grad() ? x : Tensor();
   const Tensor w_saved = x_in.requires_grad() ? w : Tensor();
   record("conv2d", out, {x_in, weight_in, bias_in},
-         [x_saved, w_saved, s](const Tensor& g, const Needs& needs) {
+         [x_saved, w_saved, s, flops](const Tensor& g, const Needs& needs) {
            const Tensor dy = g.contiguous();
            Grads grads(3);
            if (needs[0]) {
              grads[0] = Tensor::empty({s.N, s.Cin, s.H, s.W});
              conv2d_backward_input(dy.data(), w_saved.data(), grads[0].data(), s);
+             profile::add_flops(flops);
            }
            if (needs[2]) grads[2] = Tensor::empty({s.Cout});
            if (needs[1]) {
              grads[1] = Tensor::empty({s.Cout, s.Cin, s.kH, s.kW});
              conv2d_backward_weight(dy.data(), x_saved.data(), grads[1].data(),
                                     needs[2] ? grads[2].data() : nullptr, s);
+             profile::add_flops(flops);
            } else if (needs[2]) {
              conv2d_backward_bias(dy.data(), grads[2].data(), s);
            }

@@ -5,6 +5,7 @@
 #include "core/autograd.h"
 #include "core/kernels/elementwise.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
@@ -36,6 +37,7 @@ Tensor sum_to(const Tensor& grad, const Shape& shape) {
 // ---- binary ----
 
 Tensor add(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("add");
   Tensor out = binary_map(
       a, b, [](float x, float y) { return x + y; }, "add");
   record("add", out, {a, b}, [sa = a.shape(), sb = b.shape()](const Tensor& g, const Needs& n) {
@@ -45,6 +47,7 @@ Tensor add(const Tensor& a, const Tensor& b) {
 }
 
 Tensor sub(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("sub");
   Tensor out = binary_map(
       a, b, [](float x, float y) { return x - y; }, "sub");
   record("sub", out, {a, b}, [sa = a.shape(), sb = b.shape()](const Tensor& g, const Needs& n) {
@@ -54,6 +57,7 @@ Tensor sub(const Tensor& a, const Tensor& b) {
 }
 
 Tensor mul(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("mul");
   Tensor out = binary_map(
       a, b, [](float x, float y) { return x * y; }, "mul");
   record("mul", out, {a, b}, [a = a.detach(), b = b.detach()](const Tensor& g, const Needs& n) {
@@ -64,6 +68,7 @@ Tensor mul(const Tensor& a, const Tensor& b) {
 }
 
 Tensor div(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("div");
   Tensor out = binary_map(
       a, b, [](float x, float y) { return x / y; }, "div");
   record("div", out, {a, b}, [a = a.detach(), b = b.detach()](const Tensor& g, const Needs& n) {
@@ -85,6 +90,7 @@ namespace {
 // minimum/maximum: the gradient goes to the chosen side; `a_wins(x, y)` says when that is a.
 template <typename AWins>
 Tensor select_binary(const Tensor& a, const Tensor& b, AWins a_wins, const char* name) {
+  const profile::Scope profile_scope(name);
   Tensor out = binary_map(
       a, b, [a_wins](float x, float y) { return a_wins(x, y) ? x : y; }, name);
   record(name, out, {a, b},
@@ -120,6 +126,7 @@ Tensor maximum(const Tensor& a, const Tensor& b) {
 }
 
 Tensor where(const Tensor& cond, const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("where");
   Tensor out = ternary_map(
       cond, a, b, [](float c, float x, float y) { return c != 0.f ? x : y; }, "where");
   record("where", out, {a, b},
@@ -143,35 +150,42 @@ Tensor where(const Tensor& cond, const Tensor& a, const Tensor& b) {
 }
 
 Tensor gt(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("compare");
   return binary_map(
       a.detach(), b.detach(), [](float x, float y) { return x > y ? 1.f : 0.f; }, "gt");
 }
 Tensor lt(const Tensor& a, const Tensor& b) {
+  const profile::Scope profile_scope("compare");
   return binary_map(
       a.detach(), b.detach(), [](float x, float y) { return x < y ? 1.f : 0.f; }, "lt");
 }
 Tensor gt(const Tensor& a, float b) {
+  const profile::Scope profile_scope("compare");
   return unary_map(a, [b](float x) { return x > b ? 1.f : 0.f; });
 }
 Tensor lt(const Tensor& a, float b) {
+  const profile::Scope profile_scope("compare");
   return unary_map(a, [b](float x) { return x < b ? 1.f : 0.f; });
 }
 
 // ---- with a scalar ----
 
 Tensor add(const Tensor& a, float b) {
+  const profile::Scope profile_scope("add_scalar");
   Tensor out = unary_map(a, [b](float x) { return x + b; });
   record("add_scalar", out, {a}, [](const Tensor& g, const Needs&) { return Grads{g}; });
   return out;
 }
 
 Tensor mul(const Tensor& a, float b) {
+  const profile::Scope profile_scope("mul_scalar");
   Tensor out = unary_map(a, [b](float x) { return x * b; });
   record("mul_scalar", out, {a}, [b](const Tensor& g, const Needs&) { return Grads{mul(g, b)}; });
   return out;
 }
 
 Tensor pow(const Tensor& a, float e) {
+  const profile::Scope profile_scope("pow");
   Tensor out = unary_map(a, [e](float x) { return std::pow(x, e); });
   record("pow", out, {a}, [a = a.detach(), e](const Tensor& g, const Needs&) {
     return Grads{binary_map(
@@ -187,6 +201,7 @@ namespace {
 // A unary op whose derivative is a function of the input x and output y: grad_in = g * dfdx(x, y).
 template <typename F, typename D>
 Tensor unary_op(const Tensor& a, F f, D dfdx, const char* name) {
+  const profile::Scope profile_scope(name);
   Tensor out = unary_map(a, f);
   record(name, out, {a},
          [a = a.detach(), y = out.detach(), dfdx, name](const Tensor& g, const Needs&) {
@@ -199,6 +214,7 @@ Tensor unary_op(const Tensor& a, F f, D dfdx, const char* name) {
 }  // namespace
 
 Tensor neg(const Tensor& a) {
+  const profile::Scope profile_scope("neg");
   Tensor out = unary_map(a, [](float x) { return -x; });
   record("neg", out, {a}, [](const Tensor& g, const Needs&) { return Grads{neg(g)}; });
   return out;

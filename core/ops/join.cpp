@@ -2,10 +2,12 @@
 #include "core/autograd.h"
 #include "core/kernels/elementwise.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
 Tensor concat(const std::vector<Tensor>& tensors, int64_t dim_in) {
+  const profile::Scope profile_scope("concat");
   DD_CHECK(!tensors.empty(), "concat: needs at least one tensor");
   const Tensor& first = tensors[0];
   const int64_t dim = wrap_dim(dim_in, first.dim(), "concat");
@@ -41,6 +43,7 @@ Tensor concat(const std::vector<Tensor>& tensors, int64_t dim_in) {
 }
 
 Tensor stack(const std::vector<Tensor>& tensors, int64_t dim_in) {
+  const profile::Scope profile_scope("stack");
   DD_CHECK(!tensors.empty(), "stack: needs at least one tensor");
   const int64_t dim = wrap_dim(dim_in, tensors[0].dim() + 1, "stack");
   std::vector<Tensor> expanded;
@@ -53,6 +56,7 @@ Tensor stack(const std::vector<Tensor>& tensors, int64_t dim_in) {
 }
 
 Tensor masked_select(const Tensor& a, const Tensor& mask) {
+  const profile::Scope profile_scope("masked_select");
   DD_CHECK(broadcast_shapes(mask.shape(), a.shape(), "masked_select") == a.shape(),
            "masked_select: mask of shape ", mask.shape_str(), " does not broadcast to the input ",
            a.shape_str());

@@ -2,16 +2,19 @@
 #include "core/kernels/matmul.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 namespace {
 
 // out[b] = op(a[b]) op(b[b]) for contiguous 3-d operands; trans flags as in gemm.
 Tensor batched_gemm(const Tensor& a, bool ta, const Tensor& b, bool tb) {
+  const profile::Scope profile_scope("matmul");
   const int64_t B = a.size(0);
   const int64_t M = ta ? a.size(2) : a.size(1), K = ta ? a.size(1) : a.size(2);
   const int64_t N = tb ? b.size(1) : b.size(2);
   Tensor out = Tensor::empty({B, M, N});
+  profile::add_flops(2.0 * double(B) * double(M) * double(N) * double(K));
   for (int64_t i = 0; i < B; ++i) {
     gemm_parallel(ta, tb, M, N, K, 1.f, a.data() + i * a.size(1) * a.size(2), a.size(2),
                   b.data() + i * b.size(1) * b.size(2), b.size(2), 0.f, out.data() + i * M * N, N);

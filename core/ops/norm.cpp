@@ -4,6 +4,7 @@
 #include "core/kernels/norm.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 #include <cmath>
 
@@ -18,6 +19,7 @@ void check_channel_vector(const Tensor& t, const char* op, const char* name, int
 Tensor bn(const char* op, const Tensor& x_in, const Tensor& gamma_in, const Tensor& beta_in,
           Tensor& running_mean, Tensor& running_var, bool training, float momentum, float eps,
           bool relu) {
+  const profile::Scope profile_scope(op);
   DD_CHECK(x_in.dim() == 4, op, ": x must be 4-d [N, C, H, W], got ", x_in.shape_str());
   const int64_t N = x_in.size(0), C = x_in.size(1), HW = x_in.size(2) * x_in.size(3);
   if (gamma_in.defined()) check_channel_vector(gamma_in, op, "gamma", C);

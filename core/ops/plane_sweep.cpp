@@ -1,6 +1,7 @@
 // The differentiable plane-sweep cost (core/plane_sweep.h) over the raw kernels of
 // core/kernels/plane_sweep.h.
 #include "core/plane_sweep.h"
+#include "core/profile.h"
 
 #include "core/autograd.h"
 #include "core/kernels/plane_sweep.h"
@@ -8,6 +9,7 @@
 namespace dd {
 
 Tensor plane_sweep_cost(const Tensor& f_t, const Tensor& f_s, const Tensor& pos) {
+  const profile::Scope profile_scope("plane_sweep_cost");
   DD_CHECK(f_t.dim() == 4, "plane_sweep_cost: f_t must be 4-d [B, C, h, w], got ", f_t.shape_str());
   DD_CHECK(f_s.shape() == f_t.shape(), "plane_sweep_cost: f_s must have f_t's shape ",
            f_t.shape_str(), ", got ", f_s.shape_str());

@@ -4,6 +4,7 @@
 #include "core/kernels/pool.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 namespace {
@@ -32,6 +33,7 @@ PoolGeometry pool_geometry(const char* op, const Tensor& x, int kernel, int stri
 }  // namespace
 
 Tensor max_pool2d(const Tensor& x_in, int kernel, int stride, int padding) {
+  const profile::Scope profile_scope("max_pool2d");
   const PoolGeometry g = pool_geometry("max_pool2d", x_in, kernel, stride, padding);
   // The argmax is stored as an exact float: plane indices must stay below 2^24.
   DD_CHECK(g.H * g.W <= (int64_t{1} << 24), "max_pool2d: planes of more than 2^24 pixels are not ",
@@ -53,6 +55,7 @@ Tensor max_pool2d(const Tensor& x_in, int kernel, int stride, int padding) {
 }
 
 Tensor avg_pool2d(const Tensor& x_in, int kernel, int stride, int padding) {
+  const profile::Scope profile_scope("avg_pool2d");
   const PoolGeometry g = pool_geometry("avg_pool2d", x_in, kernel, stride, padding);
   const Tensor x = x_in.detach().contiguous();
   Tensor out = Tensor::empty({x.size(0), x.size(1), g.Ho, g.Wo});
@@ -70,6 +73,7 @@ Tensor avg_pool2d(const Tensor& x_in, int kernel, int stride, int padding) {
 }
 
 Tensor reflection_pad2d(const Tensor& x_in, int pad) {
+  const profile::Scope profile_scope("reflection_pad2d");
   DD_CHECK(x_in.dim() == 4, "reflection_pad2d: x must be 4-d [N, C, H, W], got ", x_in.shape_str());
   const int64_t N = x_in.size(0), C = x_in.size(1), H = x_in.size(2), W = x_in.size(3);
   DD_CHECK(pad >= 0, "reflection_pad2d: pad must be >= 0, got ", pad);

@@ -7,6 +7,7 @@
 
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 namespace {
@@ -55,6 +56,7 @@ Shape wrap_dims(const Shape& dims, int64_t ndim, const char* op) {
 
 // out[r] = scale * sum_c rows[r, c]
 Tensor row_sums(const Tensor& rows, double scale) {
+  const profile::Scope profile_scope("row_sums");
   const int64_t R = rows.size(0), C = rows.size(1);
   Tensor out = Tensor::empty({R});
   const float* x = rows.data();
@@ -79,6 +81,7 @@ Tensor row_sums(const Tensor& rows, double scale) {
 
 Tensor reduce_sum(const Tensor& a, const Shape& dims_in, bool keepdim, bool average,
                   const char* name) {
+  const profile::Scope profile_scope(name);
   const Shape dims = wrap_dims(dims_in, a.dim(), name);
   RowLayout L = to_rows(a, dims);
   const int64_t cols = L.rows.size(1);
@@ -106,6 +109,7 @@ Shape all_dims(const Tensor& a) {
 template <typename Better>
 std::pair<Tensor, Tensor> extremum(const Tensor& a, int64_t dim_in, bool keepdim, Better better,
                                    const char* name) {
+  const profile::Scope profile_scope(name);
   DD_CHECK(a.dim() >= 1, name, ": needs a tensor with at least 1 dim, got shape ", a.shape_str());
   const int64_t dim = wrap_dim(dim_in, a.dim(), name);
   DD_CHECK(a.shape()[dim] > 0, name, ": dim ", dim, " of shape ", a.shape_str(), " is empty");

@@ -5,10 +5,12 @@
 #include "core/kernels/sample.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
 Tensor grid_sample(const Tensor& x, const Tensor& grid, Padding padding, bool align_corners) {
+  const profile::Scope profile_scope("grid_sample");
   DD_CHECK(x.dim() == 4, "grid_sample: input must be 4-d [N, C, H, W], got ", x.shape_str());
   const int64_t N = x.size(0), C = x.size(1), H = x.size(2), W = x.size(3);
   DD_CHECK(grid.dim() == 4 && grid.size(0) == N && grid.size(3) == 2,
@@ -35,6 +37,7 @@ Tensor grid_sample(const Tensor& x, const Tensor& grid, Padding padding, bool al
 }
 
 Tensor upsample_nearest2d(const Tensor& x, int scale) {
+  const profile::Scope profile_scope("upsample_nearest2d");
   DD_CHECK(x.dim() == 4, "upsample_nearest2d: input must be 4-d [N, C, H, W], got ", x.shape_str());
   DD_CHECK(scale >= 1, "upsample_nearest2d: scale must be an integer >= 1, got ", scale);
   const int64_t N = x.size(0), C = x.size(1), H = x.size(2), W = x.size(3), s = scale;
@@ -51,6 +54,7 @@ Tensor upsample_nearest2d(const Tensor& x, int scale) {
 }
 
 Tensor upsample_bilinear2d(const Tensor& x, int64_t out_h, int64_t out_w, bool align_corners) {
+  const profile::Scope profile_scope("upsample_bilinear2d");
   DD_CHECK(x.dim() == 4, "upsample_bilinear2d: input must be 4-d [N, C, H, W], got ",
            x.shape_str());
   const int64_t N = x.size(0), C = x.size(1), H = x.size(2), W = x.size(3);

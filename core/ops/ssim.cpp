@@ -4,10 +4,12 @@
 #include "core/kernels/ssim.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 
 Tensor ssim_loss(const Tensor& x_in, const Tensor& y_in) {
+  const profile::Scope profile_scope("ssim_loss");
   DD_CHECK(x_in.dim() == 4, "ssim_loss: x must be 4-d [N, C, H, W], got ", x_in.shape_str());
   DD_CHECK(x_in.shape() == y_in.shape(), "ssim_loss: x and y must have the same shape, got x ",
            x_in.shape_str(), " and y ", y_in.shape_str());

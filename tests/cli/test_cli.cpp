@@ -361,6 +361,22 @@ TEST_CASE("ddepth infer refuses missing, truncated and corrupt inputs with the f
   CHECK(says(folder, "synth: needs at least two frames, found 0"));
 }
 
+TEST_CASE("ddepth train --profile writes where the steps' time went", "[cli]") {
+  TinyRun t;
+  const Run r = t.train("run", "--set max_steps=3 --set val_every=100 --profile");
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "profile of the steps: run/profile.md"));
+  const std::string md = dd_test::read_all(t.dir.path() / "run/profile.md");
+  // The first of the 3 steps is left out.
+  CHECK(md.find("2 steps (steps 2-3)") != std::string::npos);
+  // Every step runs convolutions both ways (with their GFLOP/s) and one Adam update.
+  CHECK(md.find("| conv2d | ") != std::string::npos);
+  CHECK(md.find("| conv2d (backward) | ") != std::string::npos);
+  CHECK(md.find("| adam | 1.0 | ") != std::string::npos);
+  CHECK(md.find("| (outside every profiled op) |") != std::string::npos);
+}
+
 TEST_CASE("ddepth infer refuses frames and masks whose sizes do not match", "[cli]") {
   TinyRun t;
   REQUIRE(t.train("run").status == 0);

@@ -1,0 +1,121 @@
+#include <catch2/catch.hpp>
+
+#include <chrono>
+#include <thread>
+
+#include "core/ops.h"
+#include "core/profile.h"
+
+using namespace dd;
+
+namespace {
+
+const profile::Row* find_row(const std::vector<profile::Row>& rows, const std::string& name,
+                             bool backward) {
+  for (const profile::Row& r : rows)
+    if (r.name == name && r.backward == backward) return &r;
+  return nullptr;
+}
+
+// Turns profiling on for the test and off (with the rows dropped) afterwards.
+struct Profiling {
+  Profiling() {
+    profile::reset();
+    profile::set_enabled(true);
+  }
+  ~Profiling() {
+    profile::set_enabled(false);
+    profile::reset();
+  }
+};
+
+}  // namespace
+
+TEST_CASE("profile is off by default and records nothing then", "[profile]") {
+  profile::reset();
+  CHECK_FALSE(profile::enabled());
+  const Tensor x = Tensor::ones({1, 2, 4, 4});
+  const Tensor w = Tensor::ones({3, 2, 3, 3});
+  conv2d(x, w, Tensor(), 1, 1, 1);
+  CHECK(profile::rows().empty());
+}
+
+TEST_CASE("profile counts a convolution's calls and FLOPs forward and backward", "[profile]") {
+  Profiling on;
+  Tensor x = Tensor::ones({1, 2, 4, 4});
+  Tensor w = Tensor::ones({3, 2, 3, 3});
+  x.set_requires_grad();
+  w.set_requires_grad();
+  const Tensor y = conv2d(x, w, Tensor(), 1, 1, 1);  // [1, 3, 4, 4]
+  sum(y).backward();
+  const std::vector<profile::Row> rows = profile::rows();
+  // 2 FLOPs x N 1 x Cout 3 x 4x4 outputs x Cin 2 x 3x3 taps = 1728 for the forward; backward
+  // computes dx and dW, one product of that size each.
+  const profile::Row* fwd = find_row(rows, "conv2d", false);
+  const profile::Row* bwd = find_row(rows, "conv2d", true);
+  REQUIRE(fwd != nullptr);
+  REQUIRE(bwd != nullptr);
+  CHECK(fwd->calls == 1);
+  CHECK(fwd->flops == 1728.0);
+  CHECK(bwd->calls == 1);
+  CHECK(bwd->flops == 2 * 1728.0);
+  // sum's forward and its backward closure are rows of their own.
+  CHECK(find_row(rows, "sum", false) != nullptr);
+  CHECK(find_row(rows, "sum", true) != nullptr);
+}
+
+TEST_CASE("profile charges nested scopes exclusively", "[profile]") {
+  Profiling on;
+  // Outer sleeps 10 ms, then opens inner, which sleeps 10 ms. Were the inner time charged to the
+  // outer too, the rows would add up to about 30 ms in 20 ms of wall time.
+  const auto start = std::chrono::steady_clock::now();
+  {
+    const profile::Scope outer("outer");
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    const profile::Scope inner("inner");
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  const double wall =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const std::vector<profile::Row> rows = profile::rows();
+  REQUIRE(rows.size() == 2);
+  double total = 0;
+  for (const profile::Row& r : rows) {
+    CHECK(r.calls == 1);
+    CHECK(r.seconds >= 0.010);  // each slept at least 10 ms
+    total += r.seconds;
+  }
+  CHECK(total <= wall);
+}
+
+TEST_CASE("profile records only the thread that turned it on", "[profile]") {
+  Profiling on;
+  std::thread other([] {
+    const Tensor a = Tensor::ones({8});
+    add(a, a);
+  });
+  other.join();
+  CHECK(profile::rows().empty());
+  add(Tensor::ones({8}), Tensor::ones({8}));
+  const std::vector<profile::Row> rows = profile::rows();
+  REQUIRE(rows.size() == 1);
+  CHECK(rows[0].name == "add");
+}
+
+TEST_CASE("profile table gives each row per step and the time outside the ops", "[profile]") {
+  std::vector<profile::Row> rows(2);
+  rows[0].name = "conv2d";
+  rows[0].calls = 40;
+  rows[0].seconds = 0.5;
+  rows[0].flops = 100e9;  // 100 GFLOP in 0.5 s: 200 GFLOP/s
+  rows[1].name = "conv2d";
+  rows[1].backward = true;
+  rows[1].calls = 40;
+  rows[1].seconds = 0.3;
+  // 2 steps in 1 s of wall time: 20 calls and 250 ms a step for the forward, 50 % of the wall
+  // time; 0.2 s outside the ops, 100 ms a step, 20 %.
+  const std::string t = profile::markdown_table(rows, 1.0, 2);
+  CHECK(t.find("| conv2d | 20.0 | 250.00 | 50.0 % | 200 |\n") != std::string::npos);
+  CHECK(t.find("| conv2d (backward) | 20.0 | 150.00 | 30.0 % |  |\n") != std::string::npos);
+  CHECK(t.find("| (outside every profiled op) | | 100.00 | 20.0 % | |\n") != std::string::npos);
+}
