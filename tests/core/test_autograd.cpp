@@ -24,6 +24,29 @@ TEST_CASE("backward twice accumulates, zero_grad clears", "[autograd]") {
   CHECK(!x.grad().defined());
 }
 
+TEST_CASE("every leaf gets a gradient of its own, never an alias", "[autograd]") {
+  // add hands one gradient tensor to both of its inputs; a fresh gradient (mul's) is taken as
+  // the leaf's .grad without a copy. Writing into one .grad must leave every other tensor alone.
+  Tensor a = Tensor::ones({3}).set_requires_grad();
+  Tensor b = Tensor::ones({3}).set_requires_grad();
+  Tensor c = Tensor::full({3}, 2.f).set_requires_grad();
+  Tensor seed = Tensor::ones({3});
+  add(add(a, b), mul(c, 3.f)).backward(seed);
+  a.grad().data()[0] = 5.f;
+  CHECK(b.grad().to_vector() == std::vector<float>{1.f, 1.f, 1.f});
+  CHECK(c.grad().to_vector() == std::vector<float>{3.f, 3.f, 3.f});
+  c.grad().data()[0] = 7.f;
+  CHECK(seed.to_vector() == std::vector<float>{1.f, 1.f, 1.f});
+  // A leaf as the root: its .grad is a copy of the seed, not the seed.
+  Tensor d = Tensor::ones({3}).set_requires_grad();
+  d.backward(seed);
+  d.grad().data()[1] = 9.f;
+  CHECK(seed.to_vector() == std::vector<float>{1.f, 1.f, 1.f});
+  // A second backward adds into the taken gradient.
+  mul(c, 3.f).backward(seed);
+  CHECK(c.grad().to_vector() == std::vector<float>{10.f, 6.f, 6.f});
+}
+
 TEST_CASE("no-grad scope and detach cut the graph", "[autograd]") {
   Tensor x = Tensor::ones({3}).set_requires_grad();
   {
