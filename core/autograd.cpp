@@ -73,22 +73,11 @@ void record(const char* name, Tensor& out, const std::vector<Tensor>& inputs, Ba
 
 namespace {
 
-// True when `g` is the only handle to a contiguous tensor that is the only view of its storage:
-// nothing else can read or write it, so it may become a leaf's .grad without a copy.
-bool sole_owner(const Tensor& g) {
-  const std::shared_ptr<TensorImpl>& impl = g.impl_ptr();
-  return impl.use_count() == 1 && impl->storage.use_count() == 1 && impl->offset == 0 &&
-         impl->grad_fn == nullptr && g.is_contiguous() && impl->storage->numel() == g.numel();
-}
-
-void accumulate_into_leaf(TensorImpl& leaf, Tensor g) {
+void accumulate_into_leaf(TensorImpl& leaf, const Tensor& g) {
   DD_CHECK(g.shape() == leaf.shape, "backward: gradient of shape ", shape_str(g.shape()),
            " for a leaf of shape ", shape_str(leaf.shape));
   if (!leaf.grad) {
-    // .grad never aliases another tensor: a gradient that someone else holds (the seed, one
-    // handed to two inputs, a view) is copied; a fresh one (a convolution's dW) is taken as it
-    // is, which saves copying every parameter's gradient once a step.
-    leaf.grad = sole_owner(g) ? g.impl_ptr() : g.contiguous().clone().impl_ptr();
+    leaf.grad = g.contiguous().clone().impl_ptr();  // own copy: never alias another tensor
   } else {
     Tensor(leaf.grad).add_(g);
   }
@@ -164,7 +153,7 @@ void run_backward(const Tensor& root, const Tensor& gradient, bool retain_graph)
         Tensor& slot = grads[e.node.get()];
         slot = accumulate(slot, input_grads[i]);
       } else {
-        accumulate_into_leaf(*e.leaf, std::move(input_grads[i]));
+        accumulate_into_leaf(*e.leaf, input_grads[i]);
       }
     }
   }

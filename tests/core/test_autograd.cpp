@@ -25,8 +25,8 @@ TEST_CASE("backward twice accumulates, zero_grad clears", "[autograd]") {
 }
 
 TEST_CASE("every leaf gets a gradient of its own, never an alias", "[autograd]") {
-  // add hands one gradient tensor to both of its inputs; a fresh gradient (mul's) is taken as
-  // the leaf's .grad without a copy. Writing into one .grad must leave every other tensor alone.
+  // add hands one gradient tensor to both of its inputs, and the seed is the caller's tensor.
+  // Writing into one .grad must leave every other tensor alone.
   Tensor a = Tensor::ones({3}).set_requires_grad();
   Tensor b = Tensor::ones({3}).set_requires_grad();
   Tensor c = Tensor::full({3}, 2.f).set_requires_grad();
@@ -42,7 +42,7 @@ TEST_CASE("every leaf gets a gradient of its own, never an alias", "[autograd]")
   d.backward(seed);
   d.grad().data()[1] = 9.f;
   CHECK(seed.to_vector() == std::vector<float>{1.f, 1.f, 1.f});
-  // A second backward adds into the taken gradient.
+  // A second backward adds into the existing .grad.
   mul(c, 3.f).backward(seed);
   CHECK(c.grad().to_vector() == std::vector<float>{10.f, 6.f, 6.f});
 }
