@@ -45,7 +45,8 @@ Command add_eval(CLI::App& app) {
   app.add_option("--split", a->split, "the split to evaluate")->capture_default_str();
   app.add_option("--protocol", a->protocol,
                  "crop and depth cap: auto (by data set), kitti (Garg crop), cityscapes, none")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "kitti", "cityscapes", "none"}));
   app.add_option("--max-samples", a->max_samples, "evaluate at most this many samples");
   app.add_flag("--breakdown", a->breakdown,
                "also Abs Rel by true-depth range, by band of image columns (left 30 %, middle, "

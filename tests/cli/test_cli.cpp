@@ -244,6 +244,12 @@ TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tab
   CHECK(m["dynamic_masks"] == "semantic classes");
   CHECK(m["split"] == "test");
   CHECK(m["config"]["width"] == 64);
+  // A protocol that does not exist is refused, not read as "none".
+  const Run bad = ddepth("eval --checkpoint run/checkpoint.safetensors --protocol garg --out ev2",
+                         t.dir.path());
+  CHECK(bad.status != 0);
+  CHECK(says(bad, "--protocol: garg not in {auto,kitti,cityscapes,none}"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "ev2"));
 }
 
 TEST_CASE("ddepth eval names the masks its dynamic-object rows are over", "[cli]") {
