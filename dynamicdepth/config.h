@@ -73,6 +73,9 @@ struct Config {
   int64_t lr_step_epochs = 15;
   int64_t lr_step_steps = 0;  // > 0: StepLR counts optimiser steps instead of epochs
   double lr_gamma = 0.1;
+  // > 0: the first N steps ramp the learning rate linearly, step k (from 0) at (k + 1) / N of
+  // the scheduled rate (not in METHOD.md; measured in METHOD_NOTES, off by default).
+  int64_t lr_warmup_steps = 0;
   int64_t freeze_after_steps = 0;  // freeze the depth prior and pose nets after N steps (0 = never)
   double ssim_weight = 0.85;
   // Where each scale's photometric loss is computed: "full_resolution" (Monodepth2: the disparity

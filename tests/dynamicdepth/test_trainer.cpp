@@ -184,6 +184,31 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
   CHECK(differing == 0);
 }
 
+TEST_CASE("trainer ramps the learning rate over lr_warmup_steps, then follows the schedule",
+          "[trainer]") {
+  const std::string a = (fs::temp_directory_path() / "dd_train_warmup").string();
+  fs::remove_all(a);
+  Config c = tiny_config(a);
+  c.lr = 1e-4;
+  c.lr_warmup_steps = 2;
+  c.lr_step_steps = 3;
+  c.lr_gamma = 0.5;
+  Trainer(c, TrainOptions{"", 0, true, {}}).run();
+  // Steps 0 and 1 at 1/2 and 2/2 of 1e-4, step 2 at 1e-4, step 3 at the StepLR's 0.5e-4; the log
+  // line of step k + 1 shows step k's lr.
+  std::vector<double> lrs;
+  std::ifstream log(a + "/log.jsonl");
+  for (std::string line; std::getline(log, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("lr")) lrs.push_back(j["lr"].get<double>());
+  }
+  REQUIRE(lrs.size() == 4);
+  CHECK(lrs[0] == Approx(0.5e-4));
+  CHECK(lrs[1] == Approx(1e-4));
+  CHECK(lrs[2] == Approx(1e-4));
+  CHECK(lrs[3] == Approx(0.5e-4));
+}
+
 TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
   // One snippet per split, frames 18..20 at Cityscapes' own 2048x1024 (the loader insists on it),
   // the camera file for frame 19 only, as Cityscapes ships them; no masks, so no DOMD.
