@@ -323,6 +323,10 @@ TrainSummary Trainer::run() {
   profile::reset();
   double profiled_seconds = 0;  // wall time of the profiled steps, data wait included
   int64_t profiled_steps = 0;
+  // Off again however the loop ends: the end of the data, a NaN that throws, Ctrl-C.
+  struct ProfileOff {
+    ~ProfileOff() { profile::set_enabled(false); }
+  } profile_off;
   auto save = [&] { save_checkpoint(checkpoint, *model_, *adam_, config_, position_, gen_); };
 
   while (position_.step < total_steps_) {
@@ -424,7 +428,7 @@ TrainSummary Trainer::run() {
     position_.batch = 0;
     if (config_.lr_step_steps == 0) scheduler_->step();
   }
-  profile::set_enabled(false);  // a step left early (end of data) may still have it on
+  profile::set_enabled(false);  // a step left at the end of the data had it on
   if (bar) bar->finish();
   save();
   if (options_.profile && profiled_steps > 0) {

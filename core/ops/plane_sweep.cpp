@@ -1,10 +1,10 @@
 // The differentiable plane-sweep cost (core/plane_sweep.h) over the raw kernels of
 // core/kernels/plane_sweep.h.
 #include "core/plane_sweep.h"
-#include "core/profile.h"
 
 #include "core/autograd.h"
 #include "core/kernels/plane_sweep.h"
+#include "core/profile.h"
 
 namespace dd {
 
