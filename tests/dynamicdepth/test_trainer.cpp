@@ -75,6 +75,17 @@ std::map<std::string, float> step_terms(const Config& m, const data::Batch& batc
   return out;
 }
 
+// The "lr" of every line of a run's log.jsonl, in order.
+std::vector<double> logged_lrs(const std::string& out_dir) {
+  std::vector<double> lrs;
+  std::ifstream log(out_dir + "/log.jsonl");
+  for (std::string line; std::getline(log, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("lr")) lrs.push_back(j["lr"].get<double>());
+  }
+  return lrs;
+}
+
 }  // namespace
 
 TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[trainer]") {
@@ -159,12 +170,7 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
   Trainer straight(c, TrainOptions{"", 0, true, {}});
   straight.run();
   // Steps 0, 1, 2 run at 1e-4 and step 3 at 0.5e-4; the log line of step k + 1 shows step k's lr.
-  std::vector<double> lrs;
-  std::ifstream log(a + "/log.jsonl");
-  for (std::string line; std::getline(log, line);) {
-    const auto j = nlohmann::json::parse(line);
-    if (j.contains("lr")) lrs.push_back(j["lr"].get<double>());
-  }
+  const std::vector<double> lrs = logged_lrs(a);
   REQUIRE(lrs.size() == 4);
   CHECK(lrs[0] == Approx(1e-4));
   CHECK(lrs[2] == Approx(1e-4));
@@ -196,12 +202,7 @@ TEST_CASE("trainer ramps the learning rate over lr_warmup_steps, then follows th
   Trainer(c, TrainOptions{"", 0, true, {}}).run();
   // Steps 0 and 1 at 1/2 and 2/2 of 1e-4, step 2 at 1e-4, step 3 at the StepLR's 0.5e-4; the log
   // line of step k + 1 shows step k's lr.
-  std::vector<double> lrs;
-  std::ifstream log(a + "/log.jsonl");
-  for (std::string line; std::getline(log, line);) {
-    const auto j = nlohmann::json::parse(line);
-    if (j.contains("lr")) lrs.push_back(j["lr"].get<double>());
-  }
+  const std::vector<double> lrs = logged_lrs(a);
   REQUIRE(lrs.size() == 4);
   CHECK(lrs[0] == Approx(0.5e-4));
   CHECK(lrs[1] == Approx(1e-4));
