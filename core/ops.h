@@ -89,6 +89,15 @@ std::pair<Tensor, Tensor> min(const Tensor& a, int64_t dim, bool keepdim = false
 std::pair<Tensor, Tensor> max(const Tensor& a, int64_t dim, bool keepdim = false);
 Tensor argmin(const Tensor& a, int64_t dim, bool keepdim = false);
 Tensor argmax(const Tensor& a, int64_t dim, bool keepdim = false);
+// The first of `tensors` (in order) that holds a NaN or an Inf, and that element; tensor -1 when
+// every element is finite (a sum would also flag finite values whose total overflows). One pass
+// over the elements, the tensors shared among the threads; no gradient. Undefined tensors are
+// skipped.
+struct NonFinite {
+  int64_t tensor = -1;
+  float value = 0.f;
+};
+NonFinite first_non_finite(const std::vector<Tensor>& tensors);
 
 // ---- linear algebra : core/ops/matmul.cpp ----
 // [M, K] x [K, N] -> [M, N], or batched [B, M, K] x [B, K, N] -> [B, M, N].

@@ -362,9 +362,17 @@ TrainSummary Trainer::run() {
       times.lap(StepTimes::Checks);
       r.total.backward();
       times.lap(StepTimes::Backward);
-      for (const auto& [name, p] : model_->named_parameters()) {
-        if (!p.grad().defined()) continue;
-        check_finite("the gradient of '" + name + "'", sum(p.grad()).item(), position_.step);
+      {
+        std::vector<std::string> names;
+        std::vector<Tensor> grads;
+        for (const auto& [name, p] : model_->named_parameters()) {
+          if (!p.grad().defined()) continue;
+          names.push_back(name);
+          grads.push_back(p.grad());
+        }
+        const NonFinite bad = first_non_finite(grads);
+        if (bad.tensor >= 0)
+          check_finite("the gradient of '" + names[bad.tensor] + "'", bad.value, position_.step);
       }
       times.lap(StepTimes::Checks);
       adam_->step();

@@ -3,6 +3,7 @@
 // the work is `rows` independent contiguous rows of length `cols`. Sums accumulate in double so
 // that a mean over a million pixels keeps float32 precision.
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 
 #include "core/autograd.h"
@@ -185,6 +186,34 @@ Tensor argmin(const Tensor& a, int64_t dim, bool keepdim) {
 Tensor argmax(const Tensor& a, int64_t dim, bool keepdim) {
   NoGradGuard no_grad;
   return max(a, dim, keepdim).second;
+}
+
+NonFinite first_non_finite(const std::vector<Tensor>& tensors) {
+  const profile::Scope profile_scope("first_non_finite");
+  std::vector<Tensor> flat;  // contiguous, made here: the threads below only read
+  flat.reserve(tensors.size());
+  for (const Tensor& t : tensors) flat.push_back(t.defined() ? t.detach().contiguous() : Tensor());
+  const int64_t n = static_cast<int64_t>(flat.size());
+  // x * 0 is 0 for a finite x and NaN for NaN or Inf, so a tensor's sum of x * 0 is NaN exactly
+  // when it holds one: a reduction the compiler can vectorise, unlike a loop that stops early.
+  std::vector<char> bad(static_cast<size_t>(n), 0);
+#pragma omp parallel for schedule(dynamic)
+  for (int64_t i = 0; i < n; ++i) {
+    if (!flat[i].defined()) continue;
+    const float* x = flat[i].data();
+    const int64_t m = flat[i].numel();
+    float acc = 0.f;
+#pragma omp simd reduction(+ : acc)
+    for (int64_t k = 0; k < m; ++k) acc += x[k] * 0.f;
+    bad[static_cast<size_t>(i)] = std::isnan(acc);
+  }
+  for (int64_t i = 0; i < n; ++i) {
+    if (!bad[static_cast<size_t>(i)]) continue;
+    const float* x = flat[i].data();
+    for (int64_t k = 0; k < flat[i].numel(); ++k)
+      if (!std::isfinite(x[k])) return {i, x[k]};
+  }
+  return {};
 }
 
 }  // namespace dd

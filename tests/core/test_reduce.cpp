@@ -1,6 +1,8 @@
 // Reductions, matmul, concat/stack/masked_select: values and gradients.
 #include <algorithm>
 #include <catch2/catch.hpp>
+#include <cmath>
+#include <limits>
 
 #include "core/ops.h"
 #include "gradcheck.h"
@@ -79,4 +81,27 @@ TEST_CASE("concat, stack, masked_select", "[reduce]") {
   Tensor mask = gt(Tensor::rand({3, 4}, gen), 0.5f);
   check_gradients([mask](const std::vector<Tensor>& v) { return masked_select(v[0], mask); },
                   {Tensor::randn({3, 4}, gen).set_requires_grad()});
+}
+
+TEST_CASE("first_non_finite names the first tensor with a NaN or Inf and that element",
+          "[reduce]") {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+  // Finite values whose sum overflows float are still finite elements: a sum would flag them.
+  const Tensor big = Tensor::full({4}, 3e38f);
+  const Tensor with_inf = Tensor::from_vector({1.f, 2.f, -inf, 4.f}, {2, 2});
+  Tensor with_nan = Tensor::zeros({1000});
+  with_nan.data()[777] = nan;
+  CHECK(first_non_finite({big, Tensor(), Tensor::ones({3})}).tensor == -1);
+  // In order: tensor 2 holds the -Inf, tensor 3 a NaN; tensor 1 is undefined and skipped.
+  const NonFinite f = first_non_finite({big, Tensor(), with_inf, with_nan});
+  CHECK(f.tensor == 2);
+  CHECK(f.value == -inf);
+  const NonFinite g = first_non_finite({with_nan, with_inf});
+  CHECK(g.tensor == 0);
+  CHECK(std::isnan(g.value));
+  // A non-contiguous view is read by value, not by its storage order.
+  const Tensor t = Tensor::from_vector({1.f, nan, 3.f, 4.f}, {2, 2}).permute({1, 0});
+  CHECK(first_non_finite({t.narrow(0, 0, 1)}).tensor == -1);  // column 0: 1, 3
+  CHECK(first_non_finite({t.narrow(0, 1, 1)}).tensor == 0);   // column 1: NaN, 4
 }
