@@ -345,15 +345,16 @@ TrainSummary Trainer::run() {
       apply_phase(phase);
       // Step k (from 0) runs at base_lr * gamma^(k / lr_step_steps), as torch's StepLR stepped
       // once per iteration.
-      if (config_.lr_step_steps > 0) scheduler_->set_epoch(position_.step);
       const int64_t warmup = config_.lr_warmup_steps;
-      if (warmup > 0 && position_.step <= warmup) {
-        // From the scheduled rate each time (never from the last step's), and back to it at the
-        // step after the ramp.
-        scheduler_->set_epoch(config_.lr_step_steps > 0 ? position_.step : scheduler_->epoch());
-        if (position_.step < warmup)
-          adam_->set_lr(adam_->lr() * double(position_.step + 1) / double(warmup));
+      if (config_.lr_step_steps > 0) {
+        scheduler_->set_epoch(position_.step);
+      } else if (warmup > 0 && position_.step <= warmup) {
+        // The per-epoch schedule keeps the last step's rate: start the ramp's factor from the
+        // scheduled rate, and go back to it at the step after the ramp.
+        scheduler_->set_epoch(scheduler_->epoch());
       }
+      if (position_.step < warmup)
+        adam_->set_lr(adam_->lr() * double(position_.step + 1) / double(warmup));
       adam_->zero_grad();
       StepResult r = model_->training_step(batch, phase, gen_);
       times.lap(StepTimes::Forward);
