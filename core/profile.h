@@ -61,6 +61,23 @@ class Scope {
 
 void add_flops(double flops);
 
+// A finer table beside the op rows: single kernel calls, each timed whole (inclusive) under a kind
+// ("conv2d forward") and a detail (the convolution's shape), so that a slow shape stands out of
+// its op's row. Recorded only while the calling thread has profiling on; reset() clears it too.
+struct DetailRow {
+  std::string kind, detail;
+  int64_t calls = 0;
+  double seconds = 0;
+  double flops = 0;
+};
+void add_detail(const char* kind, const std::string& detail, double seconds, double flops);
+std::vector<DetailRow> detail_rows();  // largest time first
+
+// The detail rows as a Markdown table per step: kind, detail, calls, ms, share of `wall_seconds`,
+// GFLOP/s where counted. At most `max_rows` rows (the largest), then one row for the rest.
+std::string detail_markdown_table(const std::vector<DetailRow>& rows, double wall_seconds,
+                                  int64_t steps, size_t max_rows);
+
 // Marks the calling thread as running a backward pass while alive (Tensor::backward).
 class BackwardPass {
  public:

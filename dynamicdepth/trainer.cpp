@@ -449,7 +449,12 @@ TrainSummary Trainer::run() {
         " ms a step of wall time, " + std::to_string(config_.threads) +
         " threads. Times are exclusive (an op called inside another is charged to itself); "
         "'(backward)' is the op's backward closure and the ops it calls.\n\n" +
-        profile::markdown_table(profile::rows(), profiled_seconds, profiled_steps);
+        profile::markdown_table(profile::rows(), profiled_seconds, profiled_steps) +
+        "\n## The convolutions by shape\n\nEach kernel call timed whole: 'forward', 'dx' (the "
+        "input's gradient) and 'dW' (the weight's and the bias's); the shape is N, input "
+        "channels, H x W > output channels, kernel, stride.\n\n" +
+        profile::detail_markdown_table(profile::detail_rows(), profiled_seconds, profiled_steps,
+                                       40);
     write_file_atomic(summary.profile, text);
   }
   write_curves();

@@ -7,7 +7,39 @@
 #include "core/ops.h"
 #include "core/profile.h"
 
+#include <chrono>
+#include <string>
+
 namespace dd {
+namespace {
+
+// "N4 C64 64x192 > 128 k3 s2" (padding and dilation only where they differ from "same" and 1).
+std::string shape_text(const Conv2dShape& s) {
+  std::string t = "N" + std::to_string(s.N) + " C" + std::to_string(s.Cin) + " " +
+                  std::to_string(s.H) + "x" + std::to_string(s.W) + " > " + std::to_string(s.Cout) +
+                  " k" + std::to_string(s.kH);
+  if (s.kW != s.kH) t += "x" + std::to_string(s.kW);
+  t += " s" + std::to_string(s.stride);
+  if (s.padding != (s.kH - 1) / 2) t += " p" + std::to_string(s.padding);
+  if (s.dilation != 1) t += " d" + std::to_string(s.dilation);
+  return t;
+}
+
+// Runs one kernel call and, while profiling, charges it to the detail table under its shape.
+template <class Kernel>
+void run_kernel(const char* kind, const Conv2dShape& s, double flops, Kernel&& kernel) {
+  if (!profile::enabled()) {
+    kernel();
+    return;
+  }
+  const auto start = std::chrono::steady_clock::now();
+  kernel();
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  profile::add_detail(kind, shape_text(s), seconds, flops);
+}
+
+}  // namespace
 
 Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in, int stride,
               int padding, int dilation) {
@@ -46,7 +78,9 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   const double flops = 2.0 * double(s.N) * double(Cout) * double(s.Ho()) * double(s.Wo()) *
                        double(s.Cin) * double(s.kH) * double(s.kW);
   profile::add_flops(flops);
-  conv2d_forward(x.data(), w.data(), b.defined() ? b.data() : nullptr, out.data(), s);
+  run_kernel("conv2d forward", s, flops, [&] {
+    conv2d_forward(x.data(), w.data(), b.defined() ? b.data() : nullptr, out.data(), s);
+  });
 
   // What backward will read: x for dW, W for dx (dy comes in; db needs neither).
   const Tensor x_saved = weight_in.requires_grad() ? x : Tensor();
@@ -57,14 +91,18 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
            Grads grads(3);
            if (needs[0]) {
              grads[0] = Tensor::empty({s.N, s.Cin, s.H, s.W});
-             conv2d_backward_input(dy.data(), w_saved.data(), grads[0].data(), s);
+             run_kernel("conv2d dx", s, flops, [&] {
+               conv2d_backward_input(dy.data(), w_saved.data(), grads[0].data(), s);
+             });
              profile::add_flops(flops);
            }
            if (needs[2]) grads[2] = Tensor::empty({s.Cout});
            if (needs[1]) {
              grads[1] = Tensor::empty({s.Cout, s.Cin, s.kH, s.kW});
-             conv2d_backward_weight(dy.data(), x_saved.data(), grads[1].data(),
-                                    needs[2] ? grads[2].data() : nullptr, s);
+             run_kernel("conv2d dW", s, flops, [&] {
+               conv2d_backward_weight(dy.data(), x_saved.data(), grads[1].data(),
+                                      needs[2] ? grads[2].data() : nullptr, s);
+             });
              profile::add_flops(flops);
            } else if (needs[2]) {
              conv2d_backward_bias(dy.data(), grads[2].data(), s);

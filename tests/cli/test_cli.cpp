@@ -381,6 +381,10 @@ TEST_CASE("ddepth train --profile writes where the steps' time went", "[cli]") {
   CHECK(md.find("| conv2d (backward) | ") != std::string::npos);
   CHECK(md.find("| adam | 1.0 | ") != std::string::npos);
   CHECK(md.find("| (outside every profiled op) |") != std::string::npos);
+  // and the convolutions by shape: every net's first layer is a 7x7 convolution of stride 2.
+  CHECK(md.find("## The convolutions by shape") != std::string::npos);
+  CHECK(md.find(" k7 s2 | ") != std::string::npos);
+  CHECK(md.find("| conv2d dW | ") != std::string::npos);
 }
 
 TEST_CASE("ddepth infer refuses frames and masks whose sizes do not match", "[cli]") {

@@ -119,3 +119,46 @@ TEST_CASE("profile table gives each row per step and the time outside the ops", 
   CHECK(t.find("| conv2d (backward) | 20.0 | 150.00 | 30.0 % |  |\n") != std::string::npos);
   CHECK(t.find("| (outside every profiled op) | | 100.00 | 20.0 % | |\n") != std::string::npos);
 }
+
+TEST_CASE("profile details each convolution kernel call by its shape", "[profile]") {
+  Profiling on;
+  Tensor x = Tensor::ones({1, 2, 4, 4});
+  Tensor w = Tensor::ones({3, 2, 3, 3});
+  x.set_requires_grad();
+  w.set_requires_grad();
+  sum(conv2d(x, w, Tensor(), 1, 1, 1)).backward();
+  sum(conv2d(x.detach(), w, Tensor(), 2, 0, 1)).backward();  // only dW: x needs no gradient
+  const std::vector<profile::DetailRow> rows = profile::detail_rows();
+  auto find = [&](const std::string& kind, const std::string& detail) {
+    for (const profile::DetailRow& r : rows)
+      if (r.kind == kind && r.detail == detail) return &r;
+    return static_cast<const profile::DetailRow*>(nullptr);
+  };
+  // Padding 1 is "same" for a 3x3 kernel and is not spelled out; padding 0 is.
+  for (const char* kind : {"conv2d forward", "conv2d dx", "conv2d dW"}) {
+    const profile::DetailRow* r = find(kind, "N1 C2 4x4 > 3 k3 s1");
+    REQUIRE(r != nullptr);
+    CHECK(r->calls == 1);
+    CHECK(r->flops == 1728.0);  // as the op row's test above: 2 x 3 x 16 x 2 x 9
+  }
+  // Stride 2 without padding: one output, 2 x 3 x 1 x 2 x 9 = 108 FLOPs; no dx row.
+  REQUIRE(find("conv2d forward", "N1 C2 4x4 > 3 k3 s2 p0") != nullptr);
+  CHECK(find("conv2d forward", "N1 C2 4x4 > 3 k3 s2 p0")->flops == 108.0);
+  CHECK(find("conv2d dW", "N1 C2 4x4 > 3 k3 s2 p0") != nullptr);
+  CHECK(find("conv2d dx", "N1 C2 4x4 > 3 k3 s2 p0") == nullptr);
+  CHECK(rows.size() == 5);
+}
+
+TEST_CASE("profile detail table keeps the largest rows and sums the rest", "[profile]") {
+  std::vector<profile::DetailRow> rows(3);
+  rows[0] = {"conv2d dx", "N4 C64 16x48 > 64 k3 s1", 8, 0.4, 80e9};  // 200 GFLOP/s
+  rows[1] = {"conv2d dW", "N4 C16 66x194 > 1 k3 s1 p0", 4, 0.1, 1e9};
+  rows[2] = {"conv2d forward", "N4 C16 66x194 > 1 k3 s1 p0", 4, 0.1, 1e9};
+  // 2 steps in 1 s: the first row 4 calls and 200 ms a step, 40 %; the two others together 4
+  // calls, 100 ms a step, 20 %, 2 GFLOP in 0.2 s = 10 GFLOP/s.
+  const std::string t = profile::detail_markdown_table(rows, 1.0, 2, 1);
+  CHECK(t.find("| conv2d dx | N4 C64 16x48 > 64 k3 s1 | 4.0 | 200.00 | 40.0 % | 200 |\n") !=
+        std::string::npos);
+  CHECK(t.find("| (the 2 other rows) |  | 4.0 | 100.00 | 20.0 % | 10 |\n") != std::string::npos);
+  CHECK(t.find("C16") == std::string::npos);
+}
