@@ -28,6 +28,11 @@ if(DD_NATIVE)
   add_compile_options(-march=native)
 endif()
 add_compile_options($<$<CONFIG:Release>:-O3>)
+# No errno from the maths functions (we never read it): without this GCC keeps every std::sqrt in
+# a loop scalar, for the errno of a negative argument, and Adam's update ran at a third of the
+# memory's speed (docs/BENCHMARKS.md section 4). Results are the same: sqrt is correctly rounded
+# either way.
+add_compile_options(-fno-math-errno)
 
 add_subdirectory(core)
 add_subdirectory(geometry)

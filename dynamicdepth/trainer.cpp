@@ -454,7 +454,7 @@ TrainSummary Trainer::run() {
         "input's gradient) and 'dW' (the weight's and the bias's); the shape is N, input "
         "channels, H x W > output channels, kernel, stride.\n\n" +
         profile::detail_markdown_table(profile::detail_rows(), profiled_seconds, profiled_steps,
-                                       40);
+                                       100);
     write_file_atomic(summary.profile, text);
   }
   write_curves();
