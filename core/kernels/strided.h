@@ -5,11 +5,13 @@
 //   body(const int64_t* off, int64_t n, const int64_t* inner)
 // for every run along the innermost dim: off[k] is the element offset of operand k at the start of
 // the run, n its length and inner[k] operand k's stride along it. Runs are split between threads
-// when there are many elements; runs never overlap in the output operand, so writes don't race.
+// when there are many elements (and a run is cut into pieces when there are fewer runs than
+// threads); runs never overlap in the output operand, so writes don't race.
 #pragma once
 
 #include <omp.h>
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <utility>
@@ -89,7 +91,32 @@ void strided_for_each(const std::vector<int64_t>& full_shape,
   for (int k = 0; k < K; ++k) inner[k] = (*strides[k])[ndim - 1];
 
   // Parallel only when it pays: spawning threads costs about a microsecond.
-  const bool parallel = numel >= 32768 && runs >= 2;
+  const bool parallel = numel >= 32768;
+  auto offsets_of_run = [&](int64_t r, std::array<int64_t, K>& off) {
+    off = {};
+    for (int64_t d = ndim - 2; d >= 0; --d) {
+      const int64_t i = r % shape[d];
+      r /= shape[d];
+      for (int k = 0; k < K; ++k) off[k] += i * (*strides[k])[d];
+    }
+  };
+  const int max_threads = omp_get_max_threads();
+  if (parallel && runs < max_threads) {
+    // Fewer runs than threads (contiguous operands merge into one run): cut each run into
+    // pieces, each a run of its own for the body, so that every thread has work.
+    const int64_t pieces = (max_threads + runs - 1) / runs;
+    const int64_t piece = (inner_n + pieces - 1) / pieces;
+#pragma omp parallel for schedule(static)
+    for (int64_t w = 0; w < runs * pieces; ++w) {
+      const int64_t start = (w % pieces) * piece, len = std::min(piece, inner_n - start);
+      if (len <= 0) continue;
+      std::array<int64_t, K> off;
+      offsets_of_run(w / pieces, off);
+      for (int k = 0; k < K; ++k) off[k] += start * inner[k];
+      body(off.data(), len, inner.data());
+    }
+    return;
+  }
 #pragma omp parallel if (parallel)
   {
     const int nt = omp_get_num_threads(), t = omp_get_thread_num();
@@ -102,10 +129,8 @@ void strided_for_each(const std::vector<int64_t>& full_shape,
         idx[d] = rest % shape[d];
         rest /= shape[d];
       }
-      std::array<int64_t, K> off{};
-      for (int k = 0; k < K; ++k) {
-        for (int64_t d = 0; d + 1 < ndim; ++d) off[k] += idx[d] * (*strides[k])[d];
-      }
+      std::array<int64_t, K> off;
+      offsets_of_run(begin, off);
       for (int64_t r = begin; r < end; ++r) {
         body(off.data(), inner_n, inner.data());
         // Advance the outer multi-index like an odometer.

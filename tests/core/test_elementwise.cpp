@@ -95,3 +95,44 @@ TEST_CASE("where routes the gradient by the condition", "[elementwise]") {
   check_gradients([cond](const std::vector<Tensor>& v) { return where(cond, v[0], v[1]); },
                   {away_from_zero({3, 4}, gen), away_from_zero({4}, gen)});
 }
+
+TEST_CASE("large maps take every element once on every path", "[elementwise]") {
+  // 3 x 50000 elements: above the size at which the maps split work between threads, so each
+  // path below runs in parallel. Expected values are computed element by element here.
+  const int64_t R = 3, C = 50000;
+  Generator gen(7);
+  const Tensor a = Tensor::rand({R, C}, gen, -1.f, 1.f);
+  const Tensor b = Tensor::rand({R, C}, gen, -1.f, 1.f);
+  const Tensor c = Tensor::rand({R, C}, gen, 0.5f, 1.5f);
+  const Tensor row = Tensor::rand({1, C}, gen, -1.f, 1.f);  // broadcast along the rows
+  const Tensor col = Tensor::rand({R, 1}, gen, -1.f, 1.f);  // broadcast along each row's run
+  auto at = [](const Tensor& t, int64_t r, int64_t k) {
+    return t.data()[std::min(r, t.size(0) - 1) * t.size(1) + std::min(k, t.size(1) - 1)];
+  };
+  // where() is a ternary map: contiguous operands (the flat loop), then a transposed view of
+  // each (strided runs, not unit stride).
+  const Tensor w = where(gt(c, 1.f), a, b);
+  const Tensor wt = where(gt(c.transpose(0, 1), 1.f), a.transpose(0, 1), b.transpose(0, 1));
+  // Binary maps: both operands along the run, b broadcast along it, a broadcast along it, and a
+  // row broadcast over rows (unit-stride runs, fewer runs than elements).
+  const Tensor s_col = add(a, col), s_col2 = sub(col, a), s_row = mul(a, row);
+  // A copy of a transposed view and back (strided runs both ways).
+  const Tensor copied = a.transpose(0, 1).contiguous().transpose(0, 1).contiguous();
+  // One run only (all of a, with a one-element tensor broadcast along it): cut between threads.
+  const Tensor two = Tensor::from_vector({2.f}, {1});
+  const Tensor flat = mul(a.reshape({R * C}), two);
+  int64_t wrong = 0;
+  for (int64_t r = 0; r < R; ++r) {
+    for (int64_t k = 0; k < C; ++k) {
+      const float want_w = at(c, r, k) > 1.f ? at(a, r, k) : at(b, r, k);
+      wrong += w.data()[r * C + k] != want_w;
+      wrong += wt.data()[k * R + r] != want_w;
+      wrong += s_col.data()[r * C + k] != at(a, r, k) + at(col, r, 0);
+      wrong += s_col2.data()[r * C + k] != at(col, r, 0) - at(a, r, k);
+      wrong += s_row.data()[r * C + k] != at(a, r, k) * at(row, 0, k);
+      wrong += copied.data()[r * C + k] != at(a, r, k);
+      wrong += flat.data()[r * C + k] != 2.f * at(a, r, k);
+    }
+  }
+  CHECK(wrong == 0);
+}
