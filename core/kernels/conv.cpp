@@ -12,6 +12,8 @@
 // scalars of A, so B is the side whose layout matters; A streams from each row in order.
 #include "core/kernels/conv.h"
 
+#include "core/kernels/conv_few_outputs.h"
+
 #include <immintrin.h>
 #include <omp.h>
 
@@ -613,6 +615,7 @@ void zero_tail(float* panel, int64_t kr, int64_t width) {
 // A tile that spans two images is computed into a scratch tile and scattered to y.
 void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
                     const Conv2dShape& s) {
+  if (conv2d_few_outputs_applies(s)) return conv2d_few_outputs_forward(x, w, bias, y, s);
   const Geo g(s);
   const int64_t N = s.N, Cout = s.Cout, K = s.K(), P = s.P(), G = N * P;
   const int64_t panels = ceil_div(G, kPanel);
@@ -701,6 +704,7 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
 //     (while they are in cache). With too few channels for that split to balance (the RGB
 //     stem), threads own columns instead and fold into private copies of dx summed at the end.
 void conv2d_backward_input(const float* dy, const float* w, float* dx, const Conv2dShape& s) {
+  if (conv2d_few_outputs_applies(s)) return conv2d_few_outputs_backward_input(dy, w, dx, s);
   const int64_t flip_pad = s.dilation * (s.kH - 1) - s.padding;
   if (s.stride == 1 && s.kH == s.kW && flip_pad >= 0 && s.N * s.P() >= 512) {
     const int64_t Cin = s.Cin, Cout = s.Cout, kk = s.kH * s.kW;
@@ -800,6 +804,7 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
 //     columns), A = the dy tile as is, C = dW directly.
 void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* db,
                             const Conv2dShape& s) {
+  if (conv2d_few_outputs_applies(s)) return conv2d_few_outputs_backward_weight(dy, x, dw, db, s);
   const Geo g(s);
   const int64_t N = s.N, Cout = s.Cout, K = s.K(), P = s.P();
   const int64_t G = N * P;  // reduction length: every column of the batch

@@ -15,6 +15,8 @@
 // Threads: every kernel opens its own OpenMP parallel region and splits the work itself (columns,
 // output channels, input channels or the reduction's K rows, whichever keeps writes disjoint and
 // both cores busy at batch 1), so it never relies on a nested or library-internal thread pool.
+// Layers with at most 4 output channels, stride 1 and no padding (the disparity heads) go to
+// the direct loops of conv_few_outputs.h instead, where the GEMM would waste its vectors.
 // What it is not: a direct (blocked-layout) convolution, nor grouped or asymmetric-stride
 // convolution.
 #pragma once

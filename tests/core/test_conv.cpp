@@ -98,7 +98,7 @@ std::string name_of(const Conv2dShape& s) {
 TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
   // Each case names the code path it is there for (see conv.cpp).
   const Case cases[] = {
-      {"1x1, identity im2col and col2im", make_shape(2, 3, 5, 7, 4, 1, 1, 0, 1), true},
+      {"1x1, identity im2col and col2im", make_shape(2, 3, 5, 7, 5, 1, 1, 0, 1), true},
       {"1x1 stride 2 (not the identity path)", make_shape(2, 6, 9, 11, 5, 1, 2, 0, 1), false},
       {"3x3/1 pad 1, N=3", make_shape(3, 5, 9, 11, 7, 3, 1, 1, 1), false},
       {"3x3/2 pad 1", make_shape(1, 5, 9, 11, 13, 3, 2, 1, 1), true},
@@ -113,7 +113,7 @@ TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
       {"Cout not a multiple of 16, dW along Cout", make_shape(2, 64, 8, 26, 130, 3, 1, 1, 1), true},
       {"dilation 2 with columns spanning images", make_shape(2, 33, 20, 90, 17, 3, 1, 2, 2), true},
       {"single channel, single output", make_shape(1, 1, 9, 9, 1, 3, 1, 1, 1), true},
-      {"1x1 output pixel", make_shape(1, 2, 1, 1, 3, 1, 1, 0, 1), false},
+      {"1x1 output pixel", make_shape(1, 2, 1, 1, 5, 1, 1, 0, 1), false},
       {"7x7/2 stem at 64x80: vector im2col/col2im with stride 2",
        make_shape(1, 3, 64, 80, 16, 7, 2, 3, 1), false},
       {"1x1 with many channels, tiles spanning images", make_shape(2, 20, 9, 13, 7, 1, 1, 0, 1),
@@ -122,6 +122,14 @@ TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
        true},
       {"stride 1, padding wider than the kernel: dx by col2im although the batch has many columns",
        make_shape(1, 16, 20, 30, 8, 3, 1, 3, 1), false},
+      // conv_few_outputs.h: Cout <= 4, stride 1, padding 0 (a disparity head is 16 -> 1).
+      {"few outputs: a disparity head, rows of 1.5 vectors",
+       make_shape(2, 16, 7, 26, 1, 3, 1, 0, 1), true},
+      {"few outputs: 4 channels, rows shorter than a vector", make_shape(3, 5, 6, 9, 4, 3, 1, 0, 1),
+       false},
+      {"few outputs: 1x1 taps", make_shape(1, 7, 5, 40, 2, 1, 1, 0, 1), true},
+      {"few outputs: one output pixel", make_shape(2, 3, 3, 3, 3, 3, 1, 0, 1), true},
+      {"five outputs stay on the GEMM path", make_shape(2, 16, 7, 26, 5, 3, 1, 0, 1), true},
   };
   std::mt19937 rng(42);
   for (int threads : {1, 2, 3}) {
