@@ -4,6 +4,7 @@
 
 #include "core/autograd.h"
 #include "core/kernels/elementwise.h"
+#include "core/kernels/exp.h"
 #include "core/ops.h"
 #include "core/profile.h"
 
@@ -184,12 +185,32 @@ Tensor mul(const Tensor& a, float b) {
   return out;
 }
 
+namespace {
+
+// Calls body(power) with a functor power(x) = x^e, specialised for the exponents the method uses
+// (depth = disparity^-1, and its derivative's -2) as plain arithmetic: std::pow is a scalar libm
+// call that keeps the whole loop scalar.
+template <typename Body>
+Tensor with_power(float e, Body body) {
+  if (e == -1.f) return body([](float x) { return 1.f / x; });
+  if (e == -2.f) return body([](float x) { return 1.f / (x * x); });
+  if (e == 2.f) return body([](float x) { return x * x; });
+  if (e == 1.f) return body([](float x) { return x; });
+  if (e == 0.f) return body([](float) { return 1.f; });
+  return body([e](float x) { return std::pow(x, e); });
+}
+
+}  // namespace
+
 Tensor pow(const Tensor& a, float e) {
   const profile::Scope profile_scope("pow");
-  Tensor out = unary_map(a, [e](float x) { return std::pow(x, e); });
+  Tensor out = with_power(e, [&](auto power) { return unary_map(a, power); });
   record("pow", out, {a}, [a = a.detach(), e](const Tensor& g, const Needs&) {
-    return Grads{binary_map(
-        g, a, [e](float gg, float x) { return gg * e * std::pow(x, e - 1.f); }, "pow backward")};
+    // d(x^e)/dx = e x^(e-1), one fused map
+    return Grads{with_power(e - 1.f, [&](auto power) {
+      return binary_map(
+          g, a, [power, e](float gg, float x) { return gg * e * power(x); }, "pow backward");
+    })};
   });
   return out;
 }
@@ -222,7 +243,7 @@ Tensor neg(const Tensor& a) {
 
 Tensor exp(const Tensor& a) {
   return unary_op(
-      a, [](float x) { return std::exp(x); }, [](float, float y) { return y; }, "exp");
+      a, [](float x) { return exp_f32(x); }, [](float, float y) { return y; }, "exp");
 }
 
 Tensor log(const Tensor& a) {
@@ -257,13 +278,19 @@ Tensor relu(const Tensor& a) {
 
 Tensor elu(const Tensor& a, float alpha) {
   return unary_op(
-      a, [alpha](float x) { return x > 0.f ? x : alpha * (std::exp(x) - 1.f); },
+      a,
+      [alpha](float x) {
+        // Computed for every x, then selected: with the call under the condition GCC 12 does
+        // not vectorise the loop (a tenth of the speed).
+        const float negative = alpha * expm1_f32(x);
+        return x > 0.f ? x : negative;
+      },
       [alpha](float x, float y) { return x > 0.f ? 1.f : y + alpha; }, "elu");
 }
 
 Tensor sigmoid(const Tensor& a) {
   return unary_op(
-      a, [](float x) { return 1.f / (1.f + std::exp(-x)); },
+      a, [](float x) { return 1.f / (1.f + exp_f32(-x)); },
       [](float, float y) { return y * (1.f - y); }, "sigmoid");
 }
 

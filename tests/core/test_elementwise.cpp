@@ -31,6 +31,10 @@ TEST_CASE("pointwise values", "[elementwise]") {
   CHECK(minimum(x, Tensor::scalar(0.f)).to_vector() == std::vector<float>{-2, -0.5f, 0, 0, 0});
   CHECK(maximum(x, Tensor::scalar(0.f)).to_vector() == relu(x).to_vector());
   CHECK(pow(Tensor::full({1}, 4.f), 1.5f).item() == Approx(8.f));
+  CHECK(pow(Tensor::full({1}, 4.f), -1.f).item() == 0.25f);
+  CHECK(pow(Tensor::full({1}, 4.f), -2.f).item() == 0.0625f);
+  CHECK(pow(Tensor::full({1}, -3.f), 2.f).item() == 9.f);
+  CHECK(pow(Tensor::full({1}, -3.f), 0.f).item() == 1.f);
   CHECK(div(Tensor::full({1}, 3.f), Tensor::full({1}, 4.f)).item() == 0.75f);
 }
 
@@ -70,6 +74,11 @@ TEST_CASE("unary ops: gradients", "[elementwise]") {
       {"abs", [](const std::vector<Tensor>& v) { return abs(v[0]); }},
       {"sqrt", [](const std::vector<Tensor>& v) { return sqrt(abs(v[0])); }},
       {"pow", [](const std::vector<Tensor>& v) { return pow(abs(v[0]), 2.5f); }},
+      // The exponents that take plain arithmetic instead of std::pow, forward and backward.
+      {"pow -1", [](const std::vector<Tensor>& v) { return pow(abs(v[0]), -1.f); }},
+      {"pow 2", [](const std::vector<Tensor>& v) { return pow(v[0], 2.f); }},
+      {"pow 1", [](const std::vector<Tensor>& v) { return pow(v[0], 1.f); }},
+      {"pow 0", [](const std::vector<Tensor>& v) { return pow(abs(v[0]), 0.f); }},
       {"clamp", [](const std::vector<Tensor>& v) { return clamp(v[0], -1.f, 0.9f); }},
       {"relu", [](const std::vector<Tensor>& v) { return relu(v[0]); }},
       {"elu", [](const std::vector<Tensor>& v) { return elu(v[0]); }},
