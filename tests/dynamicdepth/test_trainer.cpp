@@ -1,6 +1,7 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
 // with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
 // stops the step by name, per-scale photometric losses; and two steps on Cityscapes' layout.
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdio>
@@ -208,6 +209,42 @@ TEST_CASE("trainer ramps the learning rate over lr_warmup_steps, then follows th
   CHECK(lrs[1] == Approx(1e-4));
   CHECK(lrs[2] == Approx(1e-4));
   CHECK(lrs[3] == Approx(0.5e-4));
+}
+
+TEST_CASE("the warm-up also ramps the per-epoch schedule across the end of an epoch", "[trainer]") {
+  const std::string a = (fs::temp_directory_path() / "dd_train_warmup_epochs").string();
+  fs::remove_all(a);
+  Config c = tiny_config(a);
+  c.lr = 1e-4;
+  c.lr_step_steps = 0;  // StepLR by epochs: halve after every epoch
+  c.lr_step_epochs = 1;
+  c.lr_gamma = 0.5;
+  data::LoaderOptions lo;
+  lo.batch_size = c.batch_size;
+  lo.workers = 0;
+  const int64_t per_epoch =
+      data::DataLoader(open_dataset(c, "train", true), lo).batches_per_epoch();
+  REQUIRE(per_epoch >= 2);
+  // The ramp ends one step into the second epoch, and the run one step later.
+  c.lr_warmup_steps = per_epoch + 1;
+  c.max_steps = per_epoch + 2;
+  Trainer(c, TrainOptions{"", 0, true, {}}).run();
+  // Step k runs at 1e-4 * 0.5^epoch * min(1, (k + 1) / warm-up): the ramp's factor over the rate
+  // of the step's epoch (4 training targets a step each: 1/5 .. 4/5 of 1e-4 in epoch 0, then
+  // 5/5 and 1 of 0.5e-4). The log line of step k + 1 shows step k's lr and epoch.
+  std::ifstream log(a + "/log.jsonl");
+  int64_t k = 0;
+  for (std::string line; std::getline(log, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (!j.contains("lr")) continue;
+    const int64_t epoch = j["epoch"].get<int64_t>();
+    CHECK(epoch == k / per_epoch);
+    const double ramp = std::min(1.0, double(k + 1) / double(c.lr_warmup_steps));
+    INFO("step " << k);
+    CHECK(j["lr"].get<double>() == Approx(1e-4 * std::pow(0.5, double(epoch)) * ramp));
+    ++k;
+  }
+  CHECK(k == c.max_steps);
 }
 
 TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
