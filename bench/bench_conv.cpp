@@ -77,6 +77,17 @@ void register_all() {
       }
     }
   }
+  // The disparity head at full resolution: Monodepth2's decoder pads by reflection itself, then a
+  // 3x3 convolution without padding takes its 16 channels to 1 (conv_few_outputs.h's path).
+  for (int64_t n : {1, 4}) {
+    dd::Conv2dShape s = shape(n, 16, 130, 418, 1, 3, 1);
+    s.padding = 0;
+    const std::string tag = "N" + std::to_string(n) + "_C16_H130_W418_O1_k3_s1_p0";
+    for (bool backward : {false, true}) {
+      dd::bench::add("conv2d/" + std::string(backward ? "fwdbwd/" : "fwd/") + tag,
+                     [s, backward](benchmark::State& st) { run(st, s, backward); });
+    }
+  }
 }
 
 }  // namespace

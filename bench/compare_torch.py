@@ -102,7 +102,7 @@ def conv2d_flops(dims, mode):
     """2*N*Cout*Ho*Wo*Cin*k*k multiply-adds-as-two for the forward; backward (input and weight
     gradients) costs twice that again."""
     n, c, h, w, o, k, s = (dims[key] for key in ("N", "C", "H", "W", "O", "k", "s"))
-    pad = k // 2
+    pad = dims.get("p", k // 2)  # "_p0": no padding (the disparity head); else "same"
     ho, wo = (h + 2 * pad - k) // s + 1, (w + 2 * pad - k) // s + 1
     forward = 2.0 * n * o * ho * wo * c * k * k
     return forward * (3 if mode == "fwdbwd" else 1)
@@ -147,7 +147,7 @@ def run_ours(binary, name, repetitions):
 def conv2d_case(torch, F, d):
     x = torch.randn(d["N"], d["C"], d["H"], d["W"])
     w = torch.randn(d["O"], d["C"], d["k"], d["k"]) / math.sqrt(d["C"] * d["k"] * d["k"])
-    return (lambda: F.conv2d(x, w, None, d["s"], d["k"] // 2)), [x, w]
+    return (lambda: F.conv2d(x, w, None, d["s"], d.get("p", d["k"] // 2))), [x, w]
 
 
 def warp_grid(torch, n, h, w):
