@@ -12,13 +12,13 @@
 // scalars of A, so B is the side whose layout matters; A streams from each row in order.
 #include "core/kernels/conv.h"
 
-#include "core/kernels/conv_few_outputs.h"
-
 #include <immintrin.h>
 #include <omp.h>
 
 #include <algorithm>
 
+#include "core/kernels/conv_few_outputs.h"
+#include "core/kernels/lanes.h"
 #include "core/storage.h"
 
 namespace dd {
@@ -43,12 +43,6 @@ void split(int64_t n, int t, int T, int64_t align, int64_t& lo, int64_t& hi) {
   const int64_t units = ceil_div(n, align);
   lo = std::min(n, units * t / T * align);
   hi = std::min(n, units * (t + 1) / T * align);
-}
-
-// The first n lanes (n clamped to [0, 16]).
-__mmask16 lanes(int64_t n) {
-  return static_cast<__mmask16>(
-      _bzhi_u32(0xFFFF, static_cast<unsigned>(std::clamp<int64_t>(n, 0, 16))));
 }
 
 void copy_floats(float* dst, const float* src, int64_t n) {

@@ -3,19 +3,11 @@
 
 #include <immintrin.h>
 
-#include <algorithm>
 #include <cstring>
 
+#include "core/kernels/lanes.h"
+
 namespace dd {
-namespace {
-
-// The first n lanes (n clamped to [0, 16]).
-__mmask16 first_lanes(int64_t n) {
-  return static_cast<__mmask16>(
-      _bzhi_u32(0xFFFF, static_cast<unsigned>(std::clamp<int64_t>(n, 0, 16))));
-}
-
-}  // namespace
 
 bool conv2d_few_outputs_applies(const Conv2dShape& s) {
   return s.Cout <= kFewOutputsMaxCout && s.stride == 1 && s.padding == 0 && s.dilation == 1 &&
@@ -98,7 +90,7 @@ void conv2d_few_outputs_backward_weight(const float* dy, const float* x, float* 
           __m512* acc_o = acc + o * kk;
           for (int64_t ow = 0; ow < Wo; ow += 16) {
             // Masked loads read no element past the row: ow + kw + lane < Wo + kW - 1 = W.
-            const __mmask16 m = first_lanes(Wo - ow);
+            const __mmask16 m = lanes(Wo - ow);
             const __m512 g = _mm512_maskz_loadu_ps(m, dyr + ow);
             for (int64_t kh = 0; kh < kH; ++kh) {
               const float* xs = xr + kh * W + ow;

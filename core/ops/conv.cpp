@@ -2,13 +2,13 @@
 // contiguous copies and records a backward that computes only the gradients asked for. It saves
 // x only if the weight needs a gradient and the weight only if x does (the column matrix is
 // recomputed in backward, never stored).
-#include "core/kernels/conv.h"
-#include "core/autograd.h"
-#include "core/ops.h"
-#include "core/profile.h"
-
 #include <chrono>
 #include <string>
+
+#include "core/autograd.h"
+#include "core/kernels/conv.h"
+#include "core/ops.h"
+#include "core/profile.h"
 
 namespace dd {
 namespace {

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <thread>
+#include <utility>
 
 #include "core/ops.h"
 #include "core/profile.h"
@@ -29,6 +30,15 @@ struct Profiling {
   }
 };
 
+// x [1, 2, 4, 4] and w [3, 2, 3, 3] of ones, both needing gradients.
+std::pair<Tensor, Tensor> conv_operands() {
+  Tensor x = Tensor::ones({1, 2, 4, 4});
+  Tensor w = Tensor::ones({3, 2, 3, 3});
+  x.set_requires_grad();
+  w.set_requires_grad();
+  return {x, w};
+}
+
 }  // namespace
 
 TEST_CASE("profile is off by default and records nothing then", "[profile]") {
@@ -42,10 +52,7 @@ TEST_CASE("profile is off by default and records nothing then", "[profile]") {
 
 TEST_CASE("profile counts a convolution's calls and FLOPs forward and backward", "[profile]") {
   Profiling on;
-  Tensor x = Tensor::ones({1, 2, 4, 4});
-  Tensor w = Tensor::ones({3, 2, 3, 3});
-  x.set_requires_grad();
-  w.set_requires_grad();
+  const auto [x, w] = conv_operands();
   const Tensor y = conv2d(x, w, Tensor(), 1, 1, 1);  // [1, 3, 4, 4]
   sum(y).backward();
   const std::vector<profile::Row> rows = profile::rows();
@@ -122,10 +129,7 @@ TEST_CASE("profile table gives each row per step and the time outside the ops", 
 
 TEST_CASE("profile details each convolution kernel call by its shape", "[profile]") {
   Profiling on;
-  Tensor x = Tensor::ones({1, 2, 4, 4});
-  Tensor w = Tensor::ones({3, 2, 3, 3});
-  x.set_requires_grad();
-  w.set_requires_grad();
+  const auto [x, w] = conv_operands();
   sum(conv2d(x, w, Tensor(), 1, 1, 1)).backward();
   sum(conv2d(x.detach(), w, Tensor(), 2, 0, 1)).backward();  // only dW: x needs no gradient
   const std::vector<profile::DetailRow> rows = profile::detail_rows();
