@@ -50,6 +50,7 @@ BINARY_FAMILIES = {
     "bench_ssim": ["ssim"],
     "bench_plane_sweep": ["cost_volume", "cost_volume_fs"],
     "bench_networks": ["encoder", "depthnet"],
+    "bench_optim": ["adam"],
 }
 
 # Suffixes Google Benchmark appends to a registered name (UseRealTime(), Iterations(n), ...).
@@ -253,6 +254,15 @@ def network_case(torch, F, d, with_decoder):
     return forward, params
 
 
+def adam_case(torch, F, d):
+    """torch.optim.Adam's step over one parameter of P floats with a fixed gradient (the defaults:
+    no foreach or fused kernel is asked for, as a user's script would not)."""
+    p = torch.rand(d["P"]) * 2 - 1
+    p.grad = (torch.rand(d["P"]) * 2 - 1) * 1e-3
+    opt = torch.optim.Adam([p], lr=1e-4)
+    return (lambda: opt.step()), []
+
+
 TORCH_CASES = {
     "encoder": lambda torch, F, d: network_case(torch, F, d, False),
     "depthnet": lambda torch, F, d: network_case(torch, F, d, True),
@@ -263,6 +273,7 @@ TORCH_CASES = {
     "bn_relu": bn_relu_case,
     "cost_volume": cost_volume_case,
     "cost_volume_fs": lambda torch, F, d: cost_volume_case(torch, F, d, grad_fs=True),
+    "adam": adam_case,
 }
 
 
@@ -273,7 +284,7 @@ def as_list(out):
 def make_step(torch, forward, leaves, mode):
     """The timed unit: fwd = forward under no_grad; fwdbwd = forward + backward from fixed output
     gradients (one per output when there are several, as the cost volume's 96 planes)."""
-    if mode == "fwd":
+    if mode in ("fwd", "step"):  # step: an optimiser's, which runs under no_grad itself
         def step():
             with torch.no_grad():
                 forward()
