@@ -29,9 +29,8 @@ if(DD_NATIVE)
 endif()
 add_compile_options($<$<CONFIG:Release>:-O3>)
 # No errno from the maths functions (we never read it): without this GCC keeps every std::sqrt in
-# a loop scalar, for the errno of a negative argument, and Adam's update ran at a third of the
-# memory's speed (docs/BENCHMARKS.md section 4). Results are the same: sqrt is correctly rounded
-# either way.
+# a loop scalar, for the errno of a negative argument, and Adam's update took five times as long
+# (docs/BENCHMARKS.md section 5). Results are the same: sqrt is correctly rounded either way.
 add_compile_options(-fno-math-errno)
 
 add_subdirectory(core)
