@@ -2,7 +2,7 @@
 // gradient, as bench/compare_torch.py times torch.optim.Adam on the same.
 //
 //  adam/step/P42000000: about the demo's three networks (42 M parameters, in 246 tensors there);
-//  adam/step/P1000000: a small model, which stays in the caches' reach of two cores.
+//  adam/step/P1000000: a small model (16 MB of state: the four arrays of a million floats).
 //  bytes_per_second counts the compulsory traffic: parameter, gradient and both moments read,
 //  parameter and both moments written (7 x 4 bytes per parameter).
 #include <benchmark/benchmark.h>
