@@ -1,6 +1,7 @@
 // exp and expm1 in float that the compiler can vectorise: std::exp stays a scalar call to libm
-// in our loops (glibc offers vector variants only under -ffast-math), and ELU and sigmoid over
-// the decoder's full-resolution maps took about 10 ms of the demo's step that way.
+// in our loops (glibc offers vector variants only under -ffast-math), which keeps the whole loop
+// of exp, ELU and sigmoid scalar (ELU: 8.4 ms of the demo's step; 3.4 ms with these and its
+// select written so that GCC if-converts it, docs/BENCHMARKS.md section 5).
 //
 // Method: exp(x) = 2^n exp(r) with n = round(x / ln 2) and r = x - n ln 2 in [-ln2/2, ln2/2],
 // ln 2 split in two parts (the first with few mantissa bits, so n * part is exact) to keep r

@@ -2,6 +2,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 
+#include "core/kernels/exp.h"
 #include "core/ops.h"
 #include "gradcheck.h"
 
@@ -125,6 +126,8 @@ TEST_CASE("large maps take every element once on every path", "[elementwise]") {
   // Binary maps: both operands along the run, b broadcast along it, a broadcast along it, and a
   // row broadcast over rows (unit-stride runs, fewer runs than elements).
   const Tensor s_col = add(a, col), s_col2 = sub(col, a), s_row = mul(a, row);
+  // A unary map over a narrowed view: rows of C - 1 unit-stride elements, not one flat block.
+  const Tensor narrowed = exp(a.narrow(1, 1, C - 1));
   // A copy of a transposed view and back (strided runs both ways).
   const Tensor copied = a.transpose(0, 1).contiguous().transpose(0, 1).contiguous();
   // One run only (all of a, with a one-element tensor broadcast along it): cut between threads.
@@ -141,6 +144,7 @@ TEST_CASE("large maps take every element once on every path", "[elementwise]") {
       wrong += s_row.data()[r * C + k] != at(a, r, k) * at(row, 0, k);
       wrong += copied.data()[r * C + k] != at(a, r, k);
       wrong += flat.data()[r * C + k] != 2.f * at(a, r, k);
+      if (k >= 1) wrong += narrowed.data()[r * (C - 1) + k - 1] != exp_f32(at(a, r, k));
     }
   }
   CHECK(wrong == 0);
