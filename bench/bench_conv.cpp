@@ -2,6 +2,7 @@
 // stem and the 3x3 layers) at inputs 128x416 and 192x640, batch 1 and 4.
 //   conv2d/fwd/<shape>     conv2d_forward
 //   conv2d/fwdbwd/<shape>  conv2d_forward + conv2d_backward_input + conv2d_backward_weight
+//   conv2d_bf16/...        the same with bf16 products (ConvPrecision::bf16), encoder shapes only
 // The raw kernels are timed (no Tensor, no autograd), so the numbers are the kernel's own.
 // GFLOPs is a rate: 2*N*Cout*Ho*Wo*Cin*k*k per forward, three times that for fwdbwd.
 // Names follow bench/compare_torch.py ("N1_C64_H32_W104_O64_k3_s1", padding k/2).
@@ -71,8 +72,13 @@ void register_all() {
                                 std::to_string(s.Cout) + "_k" + std::to_string(s.kH) + "_s" +
                                 std::to_string(s.stride);
         for (bool backward : {false, true}) {
-          dd::bench::add("conv2d/" + std::string(backward ? "fwdbwd/" : "fwd/") + tag,
+          const std::string mode = backward ? "fwdbwd/" : "fwd/";
+          dd::bench::add("conv2d/" + mode + tag,
                          [s, backward](benchmark::State& st) { run(st, s, backward); });
+          dd::Conv2dShape h = s;
+          h.precision = dd::ConvPrecision::bf16;
+          dd::bench::add("conv2d_bf16/" + mode + tag,
+                         [h, backward](benchmark::State& st) { run(st, h, backward); });
         }
       }
     }

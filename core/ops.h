@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/kernels/conv.h"
 #include "core/tensor.h"
 
 namespace dd {
@@ -112,8 +113,17 @@ Tensor masked_select(const Tensor& a, const Tensor& mask);
 
 // ---- convolution : core/ops/conv.cpp ----
 // x [N, Cin, H, W], weight [Cout, Cin, kH, kW], bias [Cout] or undefined -> [N, Cout, Ho, Wo].
+// Its products are computed in conv_precision() (see ConvPrecision in core/kernels/conv.h), fixed
+// at the forward call for its backward too.
 Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(), int stride = 1,
               int padding = 0, int dilation = 1);
+
+// The process-wide precision of conv2d's products, fp32 unless set. Setting bf16 on a build or
+// CPU without AVX512-BF16 throws, naming what is missing.
+void set_conv_precision(ConvPrecision precision);
+ConvPrecision conv_precision();
+// "fp32" or "bf16" -> the precision; anything else throws, naming the accepted values.
+ConvPrecision parse_conv_precision(const std::string& name);
 
 // ---- normalisation : core/ops/norm.cpp ----
 // x [N, C, H, W]; gamma, beta, running_mean, running_var [C]. training: batch statistics (biased

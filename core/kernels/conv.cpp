@@ -18,6 +18,7 @@
 #include <algorithm>
 
 #include "core/kernels/conv_few_outputs.h"
+#include "core/kernels/gemm_bf16.h"
 #include "core/kernels/lanes.h"
 #include "core/storage.h"
 
@@ -596,6 +597,28 @@ void zero_tail(float* panel, int64_t kr, int64_t width) {
   for (int64_t k = 0; k < kr; ++k) zero_floats(panel + k * kPanel + width, kPanel - width);
 }
 
+// bf16 (see gemm_bf16.h): a float scratch area reused as pairs, 0 floats when unused.
+uint32_t* as_pairs(const Scratch& s) {
+  return reinterpret_cast<uint32_t*>(s.data());
+}
+
+// W [Cout, K] -> pairs [Cout, ceil(K/2)] along K (the forward's A), threads splitting the rows.
+void pack_weight_rows(const float* w, int64_t Cout, int64_t K, uint32_t* dst) {
+  const int64_t K2 = ceil_div(K, 2);
+#pragma omp parallel for schedule(static)
+  for (int64_t o = 0; o < Cout; ++o)
+    bf16::pack_pairs_along_rows(w + o * K, 1, K, K, dst + o * K2, K2);
+}
+
+// Packed float panels [n][R][64] (panel stride `stride`) -> pair panels [n][ceil(R/2)][64]
+// (panel stride `pair_stride`).
+void pack_panels(const float* src, int64_t n, int64_t R, int64_t stride, uint32_t* dst,
+                 int64_t pair_stride) {
+  for (int64_t j = 0; j < n; ++j)
+    bf16::pack_pairs_across_rows(src + j * stride, R, kPanel, kPanel, dst + j * pair_stride,
+                                 kPanel);
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -607,6 +630,8 @@ void zero_tail(float* panel, int64_t kr, int64_t width) {
 //   by output channels (fewer than 4 panels per thread): the whole column matrix is packed once
 //     by all threads together, then each thread multiplies its own rows of W.
 // A tile that spans two images is computed into a scratch tile and scattered to y.
+// bf16: W is packed into pairs once, and each packed panel of columns into pairs after im2col;
+// kc is even unless it is all of K, so a block of K starts on a pair.
 void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
                     const Conv2dShape& s) {
   if (conv2d_few_outputs_applies(s)) return conv2d_few_outputs_forward(x, w, bias, y, s);
@@ -618,15 +643,23 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
   // it; kc <= 1024 bounds the packed tile (1 MiB) for layers with few output channels.
   const int64_t kc = std::min(K, std::clamp<int64_t>(round_up(65536 / Cout, 16), 128, 1024));
   const bool by_columns = panels >= 4 * T || T == 1;
+  const bool half = s.precision == ConvPrecision::bf16;
+  const int64_t K2 = ceil_div(K, 2);
+  const Scratch w_pairs(half ? Cout * K2 : 0);
+  const uint32_t* wp = as_pairs(w_pairs);  // W as pairs [Cout][K2]
+  if (half) pack_weight_rows(w, Cout, K, as_pairs(w_pairs));
 
   if (by_columns) {
     const int64_t b_size = kc * kTileCols, per_thread = b_size + Cout * kTileCols;
-    Scratch scratch(per_thread * T);
+    const int64_t pairs_size = half ? ceil_div(kc, 2) * kTileCols : 0;
+    Scratch scratch((per_thread + pairs_size) * T);
 #pragma omp parallel num_threads(T)
     {
       const int t = omp_get_thread_num(), nt = omp_get_num_threads();
       float* bt = scratch.data() + per_thread * t;  // packed columns [4][kc][64]
       float* ct = bt + b_size;                      // output tile [Cout][256], if it spans images
+      uint32_t* bp = reinterpret_cast<uint32_t*>(scratch.data() + per_thread * T) +
+                     pairs_size * t;  // bf16: the packed columns as pairs [4][kc/2][64]
       Tile tile;
       int64_t lo, hi;
       split(panels, t, nt, 1, lo, hi);
@@ -642,10 +675,18 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
           plan_tile(g, g0, ng, true, kr * kPanel, tile);
           im2col(x, g, tile, k0, k0 + kr, bt, kPanel);
           zero_tail(bt + (ng / kPanel) * kr * kPanel, kr, ng % kPanel);
+          const int64_t kr2 = ceil_div(kr, 2);
+          if (half) pack_panels(bt, j1 - j0, kr, kr * kPanel, bp, kr2 * kPanel);
           for (int64_t j = 0; j < j1 - j0; ++j) {
-            gemm_panel<false>(Cout, std::min(kPanel, ng - j * kPanel), kr, w + k0, K,
-                              bt + j * kr * kPanel, c + j * kPanel, ldc, k0 > 0,
-                              k0 + kr == K ? bias : nullptr);
+            const int64_t width = std::min(kPanel, ng - j * kPanel);
+            const float* b_k = k0 + kr == K ? bias : nullptr;
+            if (half) {
+              bf16::gemm_panel(false, Cout, width, kr2, wp + k0 / 2, K2, bp + j * kr2 * kPanel,
+                               c + j * kPanel, ldc, k0 > 0, b_k);
+            } else {
+              gemm_panel<false>(Cout, width, kr, w + k0, K, bt + j * kr * kPanel, c + j * kPanel,
+                                ldc, k0 > 0, b_k);
+            }
           }
         }
         if (!direct) scatter_tile(ct, kTileCols, Cout, P, g0, ng, y);
@@ -653,9 +694,11 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
     }
   } else {
     const int64_t ldc = panels * kPanel, b_size = panels * K * kPanel;
-    Scratch scratch(b_size + Cout * ldc);
+    const int64_t pairs_size = half ? panels * K2 * kPanel : 0;
+    Scratch scratch(b_size + Cout * ldc + pairs_size);
     float* bt = scratch.data();  // all columns, packed: panel j at bt + j*K*64
     float* ct = bt + b_size;     // y as [Cout][columns of the batch]
+    uint32_t* bp = reinterpret_cast<uint32_t*>(ct + Cout * ldc);  // bf16: panel j at bp + j*K2*64
 #pragma omp parallel num_threads(T)
     {
       const int t = omp_get_thread_num(), nt = omp_get_num_threads();
@@ -671,12 +714,26 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
       if (khi > klo)
         zero_tail(bt + (G / kPanel) * K * kPanel + klo * kPanel, khi - klo, G % kPanel);
 #pragma omp barrier
+      if (half) {  // the threads split the panels (their K split need not fall on pairs)
+        int64_t plo, phi;
+        split(panels, t, nt, 1, plo, phi);
+        pack_panels(bt + plo * K * kPanel, phi - plo, K, K * kPanel, bp + plo * K2 * kPanel,
+                    K2 * kPanel);
+#pragma omp barrier
+      }
       for (int64_t k0 = 0; k0 < K && ohi > olo; k0 += kc) {
         const int64_t kr = std::min(kc, K - k0);
         for (int64_t j = 0; j < panels; ++j) {
-          gemm_panel<false>(ohi - olo, std::min(kPanel, G - j * kPanel), kr, w + olo * K + k0, K,
-                            bt + j * K * kPanel + k0 * kPanel, ct + olo * ldc + j * kPanel, ldc,
-                            k0 > 0, k0 + kr == K && bias ? bias + olo : nullptr);
+          const int64_t width = std::min(kPanel, G - j * kPanel);
+          float* c = ct + olo * ldc + j * kPanel;
+          const float* b_k = k0 + kr == K && bias ? bias + olo : nullptr;
+          if (half) {
+            bf16::gemm_panel(false, ohi - olo, width, ceil_div(kr, 2), wp + olo * K2 + k0 / 2, K2,
+                             bp + j * K2 * kPanel + k0 / 2 * kPanel, c, ldc, k0 > 0, b_k);
+          } else {
+            gemm_panel<false>(ohi - olo, width, kr, w + olo * K + k0, K,
+                              bt + j * K * kPanel + k0 * kPanel, c, ldc, k0 > 0, b_k);
+          }
         }
       }
       if (ohi > olo) scatter_tile(ct + olo * ldc, ldc, ohi - olo, P, 0, G, y + olo * P, Cout);
@@ -714,7 +771,7 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
     }
     Conv2dShape t;
     t.N = s.N, t.Cin = Cout, t.H = s.Ho(), t.W = s.Wo(), t.Cout = Cin, t.kH = s.kH, t.kW = s.kW;
-    t.stride = 1, t.padding = flip_pad, t.dilation = s.dilation;
+    t.stride = 1, t.padding = flip_pad, t.dilation = s.dilation, t.precision = s.precision;
     conv2d_forward(dy, wf, nullptr, dx, t);
     return;
   }
@@ -728,7 +785,19 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
   const int64_t dyt_size = kTileCols * Cout, dcols_size = chunk_ch * kk * kTileCols;
   const int64_t private_dx = by_channels ? 0 : N * Cin * HW;
   const int64_t per_thread = dyt_size + dcols_size + private_dx;
-  Scratch scratch(per_thread * T);
+  // bf16: W^T as pairs along Cout, [Cout2][K] (A read transposed), and per thread the dy tile
+  // as pair panels [j][Cout2][64].
+  const bool half = s.precision == ConvPrecision::bf16;
+  const int64_t Cout2 = ceil_div(Cout, 2), dyt_pairs = half ? kTileCols * Cout2 : 0;
+  Scratch scratch(per_thread * T), pairs(half ? Cout2 * K + dyt_pairs * T : 0);
+  const uint32_t* wtp = as_pairs(pairs);
+  if (half) {
+#pragma omp parallel for schedule(static)
+    for (int64_t q = 0; q < Cout2; ++q) {
+      bf16::pack_pairs_across_rows(w + 2 * q * K, std::min<int64_t>(2, Cout - 2 * q), K, K,
+                                   as_pairs(pairs) + q * K, K);
+    }
+  }
 
 #pragma omp parallel num_threads(T)
   {
@@ -737,6 +806,7 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
     float* dcols = dyt + dyt_size;                 // dcols chunk [rows][kTileCols]
     // Thread 0 of the column split writes dx itself; the others their private copy.
     float* dx_mine = by_channels || t == 0 ? dx : dcols + dcols_size;
+    uint32_t* dyp = as_pairs(pairs) + Cout2 * K + dyt_pairs * t;  // bf16: dyt as pairs
     Tile tile;
     int64_t clo = 0, chi = Cin, plo = 0, phi = panels;
     if (by_channels) {
@@ -757,6 +827,7 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
         gather_tile(dy, Cout, P, g0 + j * kPanel, std::min(kPanel, ng - j * kPanel),
                     dyt + j * Cout * kPanel, kPanel);
       }
+      if (half) pack_panels(dyt, j1 - j0, Cout, Cout * kPanel, dyp, Cout2 * kPanel);
       if (!direct) plan_tile(g, g0, ng, false, 0, tile);
       for (int64_t c0 = clo; c0 < chi; c0 += chunk_ch) {
         const int64_t c1 = std::min(chi, c0 + chunk_ch), rows = (c1 - c0) * kk;
@@ -764,8 +835,14 @@ void conv2d_backward_input(const float* dy, const float* w, float* dx, const Con
         float* out = direct ? dx_mine + (n * Cin + c0) * HW + (g0 - n * P) : dcols;
         const int64_t ldo = direct ? P : kTileCols;
         for (int64_t j = 0; j < j1 - j0; ++j) {
-          gemm_panel<true>(rows, std::min(kPanel, ng - j * kPanel), Cout, w + c0 * kk, K,
-                           dyt + j * Cout * kPanel, out + j * kPanel, ldo, false, nullptr);
+          const int64_t width = std::min(kPanel, ng - j * kPanel);
+          if (half) {
+            bf16::gemm_panel(true, rows, width, Cout2, wtp + c0 * kk, K, dyp + j * Cout2 * kPanel,
+                             out + j * kPanel, ldo, false, nullptr);
+          } else {
+            gemm_panel<true>(rows, width, Cout, w + c0 * kk, K, dyt + j * Cout * kPanel,
+                             out + j * kPanel, ldo, false, nullptr);
+          }
         }
         if (!direct) col2im(dx_mine, g, tile, c0 * kk, c1 * kk, dcols, kTileCols);
       }
@@ -821,6 +898,16 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
   Scratch scratch(per_thread * T + dwt_size + dyT_size);
   float* dwt = scratch.data() + per_thread * T;
   float* dyT = dwt + dwt_size;
+  // bf16, pairs along the reduction (the batch's columns; ntile and g0 are even): along Cout,
+  // dy^T shared [Cout/64][G16/2][64] and per thread the column tile [kRowsChunk][ntile/2]; along
+  // K, per thread the dy tile [Cout][ntile/2] and the transposed panels [4][ntile/2][64].
+  const bool half = s.precision == ConvPrecision::bf16;
+  const int64_t nt2 = ntile / 2;
+  const int64_t a_pairs = vec_cout ? kRowsChunk * nt2 : Cout * nt2;
+  const int64_t b_pairs = vec_cout ? 0 : kRowsChunk * nt2;
+  const int64_t dyT_pairs = vec_cout ? ceil_div(Cout, kPanel) * (G16 / 2) * kPanel : 0;
+  Scratch pairs(half ? (a_pairs + b_pairs) * T + dyT_pairs : 0);
+  uint32_t* dyTp = as_pairs(pairs) + (a_pairs + b_pairs) * T;
 
 #pragma omp parallel num_threads(T)
   {
@@ -828,6 +915,8 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
     float* dyt = scratch.data() + per_thread * t;  // dy tile [Cout16][ntile]
     float* cols = dyt + dyt_size;                  // column-matrix rows [kRowsChunk][ntile]
     float* tr = cols + cols_size;                  // cols transposed, in panels (along K)
+    uint32_t* ap = as_pairs(pairs) + (a_pairs + b_pairs) * t;  // bf16: A as pairs
+    uint32_t* bp = ap + a_pairs;                               // bf16: tr as pairs (along K)
     Tile tile;
     if (vec_cout) {
       // B = dy^T for the whole batch, once, the tiles split between the threads: panel j holds
@@ -839,11 +928,15 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
         if (Cout % 16 == 0 && (g0 + ng16 - 1) / P == n) {  // inside one image: from dy itself
           transpose_to_panels(dy + n * Cout * P + (g0 - n * P), Cout, ng16, P, dyT + g0 * kPanel,
                               G16 * kPanel);
-          continue;
+        } else {
+          gather_tile(dy, Cout, P, g0, ng, dyt, ntile);
+          for (int64_t o = Cout; o < cout16; ++o) zero_floats(dyt + o * ntile, ntile);
+          transpose_to_panels(dyt, cout16, ng16, ntile, dyT + g0 * kPanel, G16 * kPanel);
         }
-        gather_tile(dy, Cout, P, g0, ng, dyt, ntile);
-        for (int64_t o = Cout; o < cout16; ++o) zero_floats(dyt + o * ntile, ntile);
-        transpose_to_panels(dyt, cout16, ng16, ntile, dyT + g0 * kPanel, G16 * kPanel);
+        if (half) {
+          pack_panels(dyT + g0 * kPanel, ceil_div(Cout, kPanel), ng16, G16 * kPanel,
+                      dyTp + g0 / 2 * kPanel, G16 / 2 * kPanel);
+        }
       }
 #pragma omp barrier
     }
@@ -859,15 +952,24 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
       const float* a = dy_direct ? dy + n * Cout * P + (g0 - n * P) : dyt;
       const int64_t lda = dy_direct ? P : ntile;
       if (!vec_cout && !dy_direct) gather_tile(dy, Cout, P, g0, ng, dyt, ntile);
+      const int64_t ng2 = ceil_div(ng, 2);
+      if (half && !vec_cout) bf16::pack_pairs_along_rows(a, Cout, ng, lda, ap, nt2);
       for (int64_t k0 = klo; k0 < khi; k0 += kRowsChunk) {
         const int64_t k1 = std::min(khi, k0 + kRowsChunk), kr = k1 - k0;
         im2col(x, g, tile, k0, k1, cols, ntile);
         if (vec_cout) {
           // dW^T rows [k0, k1) (+)= cols [kr, ng] * dy^T [ng, Cout]
+          if (half) bf16::pack_pairs_along_rows(cols, kr, ng, ntile, ap, nt2);
           for (int64_t j = 0; j * kPanel < Cout; ++j) {
-            gemm_panel<false>(kr, std::min(kPanel, Cout - j * kPanel), ng, cols, ntile,
-                              dyT + (j * G16 + g0) * kPanel, dwt + k0 * cout16 + j * kPanel, cout16,
-                              g0 > 0, nullptr);
+            const int64_t width = std::min(kPanel, Cout - j * kPanel);
+            float* c = dwt + k0 * cout16 + j * kPanel;
+            if (half) {
+              bf16::gemm_panel(false, kr, width, ng2, ap, nt2,
+                               dyTp + (j * G16 / 2 + g0 / 2) * kPanel, c, cout16, g0 > 0, nullptr);
+            } else {
+              gemm_panel<false>(kr, width, ng, cols, ntile, dyT + (j * G16 + g0) * kPanel, c,
+                                cout16, g0 > 0, nullptr);
+            }
           }
         } else {
           // dW [:, k0 : k1] (+)= dy tile [Cout, ng] * cols^T [ng, kr]
@@ -881,9 +983,16 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
             }
           }
           transpose_to_panels(cols, kr16, ng16, ntile, tr, ntile * kPanel);
+          if (half) pack_panels(tr, ceil_div(kr, kPanel), ng, ntile * kPanel, bp, nt2 * kPanel);
           for (int64_t j = 0; j * kPanel < kr; ++j) {
-            gemm_panel<false>(Cout, std::min(kPanel, kr - j * kPanel), ng, a, lda,
-                              tr + j * ntile * kPanel, dw + k0 + j * kPanel, K, g0 > 0, nullptr);
+            const int64_t width = std::min(kPanel, kr - j * kPanel);
+            if (half) {
+              bf16::gemm_panel(false, Cout, width, ng2, ap, nt2, bp + j * nt2 * kPanel,
+                               dw + k0 + j * kPanel, K, g0 > 0, nullptr);
+            } else {
+              gemm_panel<false>(Cout, width, ng, a, lda, tr + j * ntile * kPanel,
+                                dw + k0 + j * kPanel, K, g0 > 0, nullptr);
+            }
           }
         }
       }

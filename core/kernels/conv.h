@@ -25,11 +25,19 @@
 
 namespace dd {
 
-// The geometry of one convolution. Stride, zero padding and dilation are the same along H and W.
+// How a convolution's products are computed. bf16 rounds both operands of every product to
+// bfloat16 (8 significant bits) and accumulates in float32, as mixed-precision training does:
+// twice the multiply-adds per cycle where the CPU has AVX512-BF16 (gemm_bf16.h). The few-output
+// direct loops (conv_few_outputs.h) stay float32 either way.
+enum class ConvPrecision { fp32, bf16 };
+
+// The geometry of one convolution and the precision of its products. Stride, zero padding and
+// dilation are the same along H and W.
 struct Conv2dShape {
   int64_t N = 1, Cin = 1, H = 1, W = 1;  // input x [N, Cin, H, W]
   int64_t Cout = 1, kH = 1, kW = 1;      // weight [Cout, Cin, kH, kW]
   int64_t stride = 1, padding = 0, dilation = 1;
+  ConvPrecision precision = ConvPrecision::fp32;
 
   int64_t Ho() const { return (H + 2 * padding - dilation * (kH - 1) - 1) / stride + 1; }
   int64_t Wo() const { return (W + 2 * padding - dilation * (kW - 1) - 1) / stride + 1; }

@@ -2,18 +2,21 @@
 // contiguous copies and records a backward that computes only the gradients asked for. It saves
 // x only if the weight needs a gradient and the weight only if x does (the column matrix is
 // recomputed in backward, never stored).
+#include <atomic>
 #include <chrono>
 #include <string>
 
 #include "core/autograd.h"
 #include "core/kernels/conv.h"
+#include "core/kernels/gemm_bf16.h"
 #include "core/ops.h"
 #include "core/profile.h"
 
 namespace dd {
 namespace {
 
-// "N4 C64 64x192 > 128 k3 s2" (padding and dilation only where they differ from "same" and 1).
+// "N4 C64 64x192 > 128 k3 s2" (padding and dilation only where they differ from "same" and 1,
+// " bf16" for bf16 products).
 std::string shape_text(const Conv2dShape& s) {
   std::string t = "N" + std::to_string(s.N) + " C" + std::to_string(s.Cin) + " " +
                   std::to_string(s.H) + "x" + std::to_string(s.W) + " > " + std::to_string(s.Cout) +
@@ -22,6 +25,7 @@ std::string shape_text(const Conv2dShape& s) {
   t += " s" + std::to_string(s.stride);
   if (s.padding != (s.kH - 1) / 2) t += " p" + std::to_string(s.padding);
   if (s.dilation != 1) t += " d" + std::to_string(s.dilation);
+  if (s.precision == ConvPrecision::bf16) t += " bf16";
   return t;
 }
 
@@ -39,7 +43,29 @@ void run_kernel(const char* kind, const Conv2dShape& s, double flops, Kernel&& k
   profile::add_detail(kind, shape_text(s), seconds, flops);
 }
 
+std::atomic<ConvPrecision> g_precision{ConvPrecision::fp32};
+
 }  // namespace
+
+void set_conv_precision(ConvPrecision precision) {
+  DD_CHECK(
+      precision == ConvPrecision::fp32 || bf16::available(),
+      "conv precision bf16: needs a CPU with AVX512-BF16 and a build for it (-march=native "
+      "on such a CPU); this ",
+      __builtin_cpu_supports("avx512bf16") ? "build has no bf16 kernels" : "CPU has no AVX512-BF16",
+      "; use fp32");
+  g_precision = precision;
+}
+
+ConvPrecision conv_precision() {
+  return g_precision;
+}
+
+ConvPrecision parse_conv_precision(const std::string& name) {
+  if (name == "fp32") return ConvPrecision::fp32;
+  if (name == "bf16") return ConvPrecision::bf16;
+  throw_error("conv precision: expected \"fp32\" or \"bf16\", got \"", name, "\"");
+}
 
 Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in, int stride,
               int padding, int dilation) {
@@ -64,6 +90,7 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   s.N = x_in.size(0), s.Cin = x_in.size(1), s.H = x_in.size(2), s.W = x_in.size(3);
   s.Cout = Cout, s.kH = weight_in.size(2), s.kW = weight_in.size(3);
   s.stride = stride, s.padding = padding, s.dilation = dilation;
+  s.precision = g_precision;
   // The span of the dilated kernel must fit in the padded input (else Ho or Wo would be < 1).
   DD_CHECK(s.H + 2 * s.padding >= dilation * (s.kH - 1) + 1 &&
                s.W + 2 * s.padding >= dilation * (s.kW - 1) + 1,

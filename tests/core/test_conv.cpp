@@ -11,6 +11,8 @@
 #include <vector>
 
 #include "core/kernels/conv.h"
+#include "core/kernels/conv_few_outputs.h"
+#include "core/kernels/gemm_bf16.h"
 #include "core/ops.h"
 #include "gradcheck.h"
 
@@ -93,11 +95,9 @@ std::string name_of(const Conv2dShape& s) {
   return o.str();
 }
 
-}  // namespace
-
-TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
-  // Each case names the code path it is there for (see conv.cpp).
-  const Case cases[] = {
+// Shapes chosen to reach every code path of conv.cpp; each case names the path it is there for.
+std::vector<Case> kernel_cases() {
+  return {
       {"1x1, identity im2col and col2im", make_shape(2, 3, 5, 7, 5, 1, 1, 0, 1), true},
       {"1x1 stride 2 (not the identity path)", make_shape(2, 6, 9, 11, 5, 1, 2, 0, 1), false},
       {"3x3/1 pad 1, N=3", make_shape(3, 5, 9, 11, 7, 3, 1, 1, 1), false},
@@ -131,6 +131,12 @@ TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
       {"few outputs: one output pixel", make_shape(2, 3, 3, 3, 3, 3, 1, 0, 1), true},
       {"five outputs stay on the GEMM path", make_shape(2, 16, 7, 26, 5, 3, 1, 0, 1), true},
   };
+}
+
+}  // namespace
+
+TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
+  const std::vector<Case> cases = kernel_cases();
   std::mt19937 rng(42);
   for (int threads : {1, 2, 3}) {
     const int saved = omp_get_max_threads();
@@ -161,6 +167,67 @@ TEST_CASE("conv2d kernels match a naive convolution", "[conv]") {
     }
     omp_set_num_threads(saved);
   }
+}
+
+// bf16 products: with inputs that bfloat16 represents exactly, every product is exact in float32
+// (8 x 8 significant bits fit in 24), so the bf16 kernels must meet the naive convolution as
+// closely as the float32 ones do; any pairing or packing mistake is an error of order 1.
+// With general inputs each product errs by at most |a||b| (2 * 2^-9 + 2^-18) from rounding both
+// operands to nearest, so 2^-8 per term (|a|, |b| <= 1) bounds the error; and some element must
+// err by more than float32 would (1e-5), or the bf16 path was not taken.
+TEST_CASE("conv2d kernels in bf16 match a naive convolution", "[conv]") {
+  REQUIRE(bf16::available());  // the project's machines have AVX512-BF16 (docs/BENCHMARKS.md)
+  const std::vector<Case> cases = kernel_cases();
+  std::mt19937 rng(7);
+  for (bool exact : {true, false}) {
+    for (int threads : {1, 2, 3}) {
+      const int saved = omp_get_max_threads();
+      omp_set_num_threads(threads);
+      for (const Case& c : cases) {
+        Conv2dShape s = c.s;
+        s.precision = ConvPrecision::bf16;
+        INFO(c.what << ": " << name_of(s) << ", " << threads << " threads, "
+                    << (exact ? "bf16-exact inputs" : "general inputs"));
+        auto x = rand_vec(s.N * s.Cin * s.H * s.W, rng);
+        auto w = rand_vec(s.Cout * s.K(), rng);
+        auto dy = rand_vec(s.N * s.Cout * s.P(), rng);
+        const auto b = rand_vec(s.Cout, rng);
+        if (exact) {
+          for (auto* v : {&x, &w, &dy})
+            for (float& e : *v) e = bf16::round(e);
+        }
+        const Naive ref = naive_conv(x, w, c.bias ? b.data() : nullptr, dy, s);
+        const float nan = std::nanf("");
+        std::vector<float> y(dy.size(), nan), dx(x.size(), nan), dw(w.size(), nan);
+        std::vector<float> db(b.size(), nan);
+        conv2d_forward(x.data(), w.data(), c.bias ? b.data() : nullptr, y.data(), s);
+        conv2d_backward_input(dy.data(), w.data(), dx.data(), s);
+        conv2d_backward_weight(dy.data(), x.data(), dw.data(), db.data(), s);
+        const double per_term = exact ? 1e-6 : std::ldexp(1.0, -8) + 1e-6;
+        CHECK(max_err(y, ref.y) <= per_term * s.K() + 1e-6);
+        CHECK(max_err(dx, ref.dx) <= per_term * s.Cout * s.kH * s.kW + 1e-6);
+        CHECK(max_err(dw, ref.dw) <= per_term * s.N * s.P() + 1e-6);
+        CHECK(max_err(db, ref.db) <= 1e-6 * s.N * s.P() + 1e-6);  // the bias sum stays float32
+        // The few-output direct loops are float32 whatever the precision (conv.h).
+        if (!exact && !conv2d_few_outputs_applies(s) && s.K() >= 8) {
+          CHECK(max_err(y, ref.y) > 1e-5);
+        }
+      }
+      omp_set_num_threads(saved);
+    }
+  }
+}
+
+TEST_CASE("bf16 rounding is to nearest with ties to even", "[conv]") {
+  // 1 + 2^-8 is halfway between 1 and 1 + 2^-7: the tie goes to the even 1; 1 + 3 * 2^-8 is
+  // halfway between 1 + 2^-7 and 1 + 2^-6 and goes to the even 1 + 2^-6.
+  CHECK(bf16::round(1.f + std::ldexp(1.f, -8)) == 1.f);
+  CHECK(bf16::round(1.f + 3 * std::ldexp(1.f, -8)) == 1.f + std::ldexp(1.f, -6));
+  CHECK(bf16::round(1.f + std::ldexp(1.f, -8) + std::ldexp(1.f, -20)) == 1.f + std::ldexp(1.f, -7));
+  CHECK(bf16::round(-3.f) == -3.f);
+  CHECK(bf16::round(0.1f) == 0.10009765625f);  // 0x3DCD: the nearest bfloat16 of 0.1
+  CHECK(std::isnan(bf16::round(std::nanf(""))));
+  CHECK(bf16::round(1e-40f) == 0.f);  // denormals flush to zero, as the hardware conversion does
 }
 
 TEST_CASE("conv2d kernels: an empty batch gives an empty output and zero weight gradients",
