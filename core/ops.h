@@ -122,6 +122,19 @@ Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor
 // CPU without AVX512-BF16 throws, naming what is missing.
 void set_conv_precision(ConvPrecision precision);
 ConvPrecision conv_precision();
+// Throws as set_conv_precision would, without setting anything.
+void require_conv_precision(ConvPrecision precision);
+// Sets the precision for its scope and restores the previous one on leaving it.
+class ConvPrecisionGuard {
+ public:
+  explicit ConvPrecisionGuard(ConvPrecision precision);
+  ~ConvPrecisionGuard();
+  ConvPrecisionGuard(const ConvPrecisionGuard&) = delete;
+  ConvPrecisionGuard& operator=(const ConvPrecisionGuard&) = delete;
+
+ private:
+  ConvPrecision previous_;
+};
 // "fp32" or "bf16" -> the precision; anything else throws, naming the accepted values.
 ConvPrecision parse_conv_precision(const std::string& name);
 

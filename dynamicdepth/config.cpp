@@ -91,6 +91,7 @@ const std::map<std::string, Field>& schema() {
       {"smoothness_weight", field(&Config::smoothness_weight)},
       {"seed", field(&Config::seed)},
       {"threads", field(&Config::threads)},
+      {"conv_precision", field(&Config::conv_precision)},
       {"color_jitter", field(&Config::color_jitter)},
       {"flip", field(&Config::flip)},
       {"cv_augmentation", field(&Config::cv_augmentation)},
@@ -235,6 +236,8 @@ void validate(const Config& c) {
   DD_CHECK(c.smoothness_weight >= 0, "config: 'smoothness_weight' must be >= 0, got ",
            c.smoothness_weight);
   DD_CHECK(c.threads >= 1, "config: 'threads' must be >= 1, got ", c.threads);
+  DD_CHECK(c.conv_precision == "fp32" || c.conv_precision == "bf16",
+           "config: 'conv_precision' must be fp32 or bf16, got '", c.conv_precision, "'");
   DD_CHECK(c.val_samples >= 1, "config: 'val_samples' must be >= 1, got ", c.val_samples);
   DD_CHECK(c.log_every >= 1 && c.val_every >= 1 && c.checkpoint_every >= 1,
            "config: 'log_every', 'val_every' and 'checkpoint_every' must be >= 1");

@@ -85,6 +85,10 @@ struct Config {
   double smoothness_weight = 1e-3;
   uint64_t seed = 0;
   int64_t threads = 2;
+  // The convolutions' products in training: "fp32", or "bf16" (both operands rounded to bfloat16,
+  // float32 sums; about 1.4x faster convolutions where the CPU has AVX512-BF16, docs/BENCHMARKS.md
+  // section 6). Evaluation and inference compute in float32 either way.
+  std::string conv_precision = "fp32";
 
   // ---- augmentation ----
   bool color_jitter = true;

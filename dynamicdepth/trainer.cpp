@@ -180,6 +180,8 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
              "remove it or choose another out_dir");
   }
   omp_set_num_threads(static_cast<int>(config_.threads));
+  conv_precision_ = parse_conv_precision(config_.conv_precision);
+  require_conv_precision(conv_precision_);  // refuses bf16 on a CPU without it, before any work
   Generator init(config_.seed);
   model_ = std::make_shared<DynamicDepthModel>(config_, init);
   nn::AdamOptions adam;
@@ -356,13 +358,18 @@ TrainSummary Trainer::run() {
       if (position_.step < warmup)
         adam_->set_lr(adam_->lr() * double(position_.step + 1) / double(warmup));
       adam_->zero_grad();
-      StepResult r = model_->training_step(batch, phase, gen_);
-      times.lap(StepTimes::Forward);
-      for (const auto& [name, t] : r.terms)
-        check_finite("loss term '" + name + "'", t.item(), position_.step);
-      times.lap(StepTimes::Checks);
-      r.total.backward();
-      times.lap(StepTimes::Backward);
+      StepResult r;
+      {
+        // Only the step itself: validation and evaluation stay float32.
+        const ConvPrecisionGuard precision(conv_precision_);
+        r = model_->training_step(batch, phase, gen_);
+        times.lap(StepTimes::Forward);
+        for (const auto& [name, t] : r.terms)
+          check_finite("loss term '" + name + "'", t.item(), position_.step);
+        times.lap(StepTimes::Checks);
+        r.total.backward();
+        times.lap(StepTimes::Backward);
+      }
       {
         std::vector<std::string> names;
         std::vector<Tensor> grads;

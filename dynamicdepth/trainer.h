@@ -15,6 +15,7 @@
 #include <memory>
 #include <string>
 
+#include "core/kernels/conv.h"
 #include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/config.h"
 #include "dynamicdepth/data/dataset.h"
@@ -68,6 +69,7 @@ class Trainer {
   std::shared_ptr<data::Dataset> train_set_, val_set_;
   TrainPosition position_;
   int64_t total_steps_ = 0;
+  ConvPrecision conv_precision_ = ConvPrecision::fp32;  // of the training steps' convolutions
 };
 
 // Stops the step and names the term when a value is NaN or Inf.

@@ -621,6 +621,20 @@ void pack_panels(const float* src, int64_t n, int64_t R, int64_t stride, uint32_
 
 }  // namespace
 
+bool conv2d_bf16_pays(const Conv2dShape& s, ConvPass pass) {
+  if (conv2d_few_outputs_applies(s)) return false;
+  const int64_t columns = s.N * s.P();
+  switch (pass) {
+    case ConvPass::forward:  // A = W (reused by every column), B = columns (by every output)
+      return columns >= 512 && s.Cout >= 64;
+    case ConvPass::input_grad:  // the same with the roles of Cin and Cout exchanged
+      return columns >= 512 && s.Cin >= 64;
+    case ConvPass::weight_grad:  // A and B are both tiles of the batch, reused across Cout and K
+      return s.Cout >= 64;
+  }
+  return false;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Forward: y [Cout, N*P] = W [Cout, K] * cols [K, N*P] (+ bias), the columns of the whole batch
 // side by side (column g = n*P + p), so that the 64-column panels are full even when one image

@@ -27,8 +27,8 @@ namespace dd {
 
 // How a convolution's products are computed. bf16 rounds both operands of every product to
 // bfloat16 (8 significant bits) and accumulates in float32, as mixed-precision training does:
-// twice the multiply-adds per cycle where the CPU has AVX512-BF16 (gemm_bf16.h). The few-output
-// direct loops (conv_few_outputs.h) stay float32 either way.
+// twice the multiply-adds per cycle where the CPU has AVX512-BF16 (gemm_bf16.h). The kernels
+// below do as told; the few-output direct loops (conv_few_outputs.h) stay float32 either way.
 enum class ConvPrecision { fp32, bf16 };
 
 // The geometry of one convolution and the precision of its products. Stride, zero padding and
@@ -46,6 +46,13 @@ struct Conv2dShape {
   // Multiply-adds counted as two, forward only; each backward pass (input, weight) costs the same.
   double flops() const { return 2.0 * N * Cout * P() * K(); }
 };
+
+// Whether bf16 makes a pass of this convolution faster (conv2d, the op, asks before each pass).
+// The operands are converted to bfloat16 pairs on every call, and that pays only when each
+// converted element feeds enough products: the weights (converted whole) need many columns
+// N*P, the packed columns many output rows (measured: docs/BENCHMARKS.md section 6).
+enum class ConvPass { forward, input_grad, weight_grad };
+bool conv2d_bf16_pays(const Conv2dShape& s, ConvPass pass);
 
 // x [N, Cin, H, W], w [Cout, Cin, kH, kW], bias [Cout] or nullptr -> y [N, Cout, Ho, Wo]
 // (overwritten).

@@ -47,14 +47,26 @@ std::atomic<ConvPrecision> g_precision{ConvPrecision::fp32};
 
 }  // namespace
 
-void set_conv_precision(ConvPrecision precision) {
+void require_conv_precision(ConvPrecision precision) {
   DD_CHECK(
       precision == ConvPrecision::fp32 || bf16::available(),
       "conv precision bf16: needs a CPU with AVX512-BF16 and a build for it (-march=native "
       "on such a CPU); this ",
       __builtin_cpu_supports("avx512bf16") ? "build has no bf16 kernels" : "CPU has no AVX512-BF16",
       "; use fp32");
+}
+
+void set_conv_precision(ConvPrecision precision) {
+  require_conv_precision(precision);
   g_precision = precision;
+}
+
+ConvPrecisionGuard::ConvPrecisionGuard(ConvPrecision precision) : previous_(g_precision) {
+  set_conv_precision(precision);
+}
+
+ConvPrecisionGuard::~ConvPrecisionGuard() {
+  g_precision = previous_;
 }
 
 ConvPrecision conv_precision() {
@@ -90,13 +102,23 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   s.N = x_in.size(0), s.Cin = x_in.size(1), s.H = x_in.size(2), s.W = x_in.size(3);
   s.Cout = Cout, s.kH = weight_in.size(2), s.kW = weight_in.size(3);
   s.stride = stride, s.padding = padding, s.dilation = dilation;
-  s.precision = g_precision;
   // The span of the dilated kernel must fit in the padded input (else Ho or Wo would be < 1).
   DD_CHECK(s.H + 2 * s.padding >= dilation * (s.kH - 1) + 1 &&
                s.W + 2 * s.padding >= dilation * (s.kW - 1) + 1,
            "conv2d: output would be empty: input ", x_in.shape_str(), " with kernel ", s.kH, "x",
            s.kW, ", padding ", padding, ", dilation ", dilation, " (the dilated kernel spans ",
            dilation * (s.kH - 1) + 1, "x", dilation * (s.kW - 1) + 1, ")");
+
+  // Each pass in bf16 where the setting asks for it and the pass gains by it.
+  const ConvPrecision precision = g_precision;
+  auto for_pass = [&](ConvPass pass) {
+    Conv2dShape p = s;
+    if (precision == ConvPrecision::bf16 && conv2d_bf16_pays(s, pass))
+      p.precision = ConvPrecision::bf16;
+    return p;
+  };
+  const Conv2dShape s_fwd = for_pass(ConvPass::forward), s_dx = for_pass(ConvPass::input_grad),
+                    s_dw = for_pass(ConvPass::weight_grad);
 
   const Tensor x = x_in.detach().contiguous(), w = weight_in.detach().contiguous();
   const Tensor b = bias_in.defined() ? bias_in.detach().contiguous() : Tensor();
@@ -105,30 +127,30 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   const double flops = 2.0 * double(s.N) * double(Cout) * double(s.Ho()) * double(s.Wo()) *
                        double(s.Cin) * double(s.kH) * double(s.kW);
   profile::add_flops(flops);
-  run_kernel("conv2d forward", s, flops, [&] {
-    conv2d_forward(x.data(), w.data(), b.defined() ? b.data() : nullptr, out.data(), s);
+  run_kernel("conv2d forward", s_fwd, flops, [&] {
+    conv2d_forward(x.data(), w.data(), b.defined() ? b.data() : nullptr, out.data(), s_fwd);
   });
 
   // What backward will read: x for dW, W for dx (dy comes in; db needs neither).
   const Tensor x_saved = weight_in.requires_grad() ? x : Tensor();
   const Tensor w_saved = x_in.requires_grad() ? w : Tensor();
   record("conv2d", out, {x_in, weight_in, bias_in},
-         [x_saved, w_saved, s, flops](const Tensor& g, const Needs& needs) {
+         [x_saved, w_saved, s, s_dx, s_dw, flops](const Tensor& g, const Needs& needs) {
            const Tensor dy = g.contiguous();
            Grads grads(3);
            if (needs[0]) {
              grads[0] = Tensor::empty({s.N, s.Cin, s.H, s.W});
-             run_kernel("conv2d dx", s, flops, [&] {
-               conv2d_backward_input(dy.data(), w_saved.data(), grads[0].data(), s);
+             run_kernel("conv2d dx", s_dx, flops, [&] {
+               conv2d_backward_input(dy.data(), w_saved.data(), grads[0].data(), s_dx);
              });
              profile::add_flops(flops);
            }
            if (needs[2]) grads[2] = Tensor::empty({s.Cout});
            if (needs[1]) {
              grads[1] = Tensor::empty({s.Cout, s.Cin, s.kH, s.kW});
-             run_kernel("conv2d dW", s, flops, [&] {
+             run_kernel("conv2d dW", s_dw, flops, [&] {
                conv2d_backward_weight(dy.data(), x_saved.data(), grads[1].data(),
-                                      needs[2] ? grads[2].data() : nullptr, s);
+                                      needs[2] ? grads[2].data() : nullptr, s_dw);
              });
              profile::add_flops(flops);
            } else if (needs[2]) {
