@@ -17,6 +17,7 @@
 
 #include <algorithm>
 
+#include "core/error.h"
 #include "core/kernels/conv_few_outputs.h"
 #include "core/kernels/gemm_bf16.h"
 #include "core/kernels/lanes.h"
@@ -379,8 +380,12 @@ struct Tile {
 };
 
 // Plans columns [g0, g0 + ng), ng <= kTileCols, with the destination layout of make_runs.
+bool vector_plan(const Geo& g) {
+  return g.Wo >= 16 && (g.s == 1 || g.s == 2) && g.kk <= kMaxTaps;
+}
+
 void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstride, Tile& t) {
-  t.vec = g.Wo >= 16 && (g.s == 1 || g.s == 2) && g.kk <= kMaxTaps;
+  t.vec = vector_plan(g);
   if (!t.vec) {
     t.count = make_runs(g, g0, ng, panels, pstride, t.runs);
     return;
@@ -462,6 +467,46 @@ __attribute__((noinline)) void im2col_vec(const float* x, const Geo& g, const Ti
   }
 }
 
+#ifdef __AVX512BF16__
+// im2col_vec for bf16: rows k and k + 1 of the column matrix together, written as one row of
+// pairs (dst + (k - k0) / 2 * ldr, offsets of a plan made with the pair panels' stride); an
+// odd last row is paired with zeros. This skips the float panel and its conversion.
+template <int S>
+__attribute__((noinline)) void im2col_vec_pairs(const float* x, const Geo& g, const Tile& t,
+                                                int64_t k0, int64_t k1, uint32_t* dst,
+                                                int64_t ldr) {
+  const int64_t HW = g.H * g.W, kH = g.kk / g.kW;
+  int64_t c = k0 / g.kk, kh = (k0 % g.kk) / g.kW, kw = k0 % g.kW;
+  // Row k's input pointer and tap masks; then on to row k + 1.
+  auto take_row = [&](const float*& xk, const __mmask16*& m0, const __mmask16*& m1) {
+    xk = x + c * HW + (kh * g.d - g.pad) * g.W + kw * g.d - g.pad;
+    m0 = t.mask0[kh * g.kW + kw];
+    m1 = t.mask1[kh * g.kW + kw];
+    if (++kw == g.kW) {
+      kw = 0;
+      if (++kh == kH) kh = 0, ++c;
+    }
+  };
+  auto lanes_of = [&](const float* xk, const __mmask16* m0, const __mmask16* m1, int v) {
+    __m512 val = m0[v] ? load_strided<S>(xk + t.base0[v], m0[v]) : _mm512_setzero_ps();
+    if (m1[v]) val = _mm512_mask_mov_ps(val, m1[v], load_strided<S>(xk + t.base1[v], m1[v]));
+    return val;
+  };
+  for (int64_t k = k0; k < k1; k += 2) {
+    const float *xa, *xb = nullptr;
+    const __mmask16 *a0, *a1, *b0 = nullptr, *b1 = nullptr;
+    take_row(xa, a0, a1);
+    if (k + 1 < k1) take_row(xb, b0, b1);
+    uint32_t* row = dst + (k - k0) / 2 * ldr;
+    for (int v = 0; v < t.count; ++v) {
+      const __m512 even = lanes_of(xa, a0, a1, v);
+      const __m512 odd = xb ? lanes_of(xb, b0, b1, v) : _mm512_setzero_ps();
+      _mm512_storeu_si512(row + t.voff[v], bf16::pairs_of(even, odd));
+    }
+  }
+}
+#endif
+
 template <int S>
 __attribute__((noinline)) void col2im_vec(float* dx, const Geo& g, const Tile& t, int64_t k0,
                                           int64_t k1, const float* src, int64_t ldr) {
@@ -500,6 +545,21 @@ void im2col(const float* x, const Geo& g, const Tile& t, int64_t k0, int64_t k1,
   } else {
     im2col_runs<0>(x, g, k0, k1, t.runs, t.count, dst, ldr);
   }
+}
+
+// im2col for a vector plan into pair panels (see im2col_vec_pairs; row stride kPanel pairs).
+void im2col_pairs(const float* x, const Geo& g, const Tile& t, int64_t k0, int64_t k1,
+                  uint32_t* dst) {
+#ifdef __AVX512BF16__
+  if (g.s == 1) {
+    im2col_vec_pairs<1>(x, g, t, k0, k1, dst, kPanel);
+  } else {
+    im2col_vec_pairs<2>(x, g, t, k0, k1, dst, kPanel);
+  }
+#else
+  (void)x, (void)g, (void)t, (void)k0, (void)k1, (void)dst;
+  throw_error("bf16 convolution: this build has no AVX512-BF16 kernels");
+#endif
 }
 
 // dx += col2im of rows [k0, k1) of a tile of the column matrix (row k at src + (k - k0) * ldr).
@@ -685,12 +745,16 @@ void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
         float* c = direct ? y + n * Cout * P + (g0 - n * P) : ct;
         const int64_t ldc = direct ? P : kTileCols;
         for (int64_t k0 = 0; k0 < K; k0 += kc) {
-          const int64_t kr = std::min(kc, K - k0);
-          plan_tile(g, g0, ng, true, kr * kPanel, tile);
-          im2col(x, g, tile, k0, k0 + kr, bt, kPanel);
-          zero_tail(bt + (ng / kPanel) * kr * kPanel, kr, ng % kPanel);
-          const int64_t kr2 = ceil_div(kr, 2);
-          if (half) pack_panels(bt, j1 - j0, kr, kr * kPanel, bp, kr2 * kPanel);
+          const int64_t kr = std::min(kc, K - k0), kr2 = ceil_div(kr, 2);
+          if (half && vector_plan(g)) {  // straight into pair panels
+            plan_tile(g, g0, ng, true, kr2 * kPanel, tile);
+            im2col_pairs(x, g, tile, k0, k0 + kr, bp);
+          } else {
+            plan_tile(g, g0, ng, true, kr * kPanel, tile);
+            im2col(x, g, tile, k0, k0 + kr, bt, kPanel);
+            zero_tail(bt + (ng / kPanel) * kr * kPanel, kr, ng % kPanel);
+            if (half) pack_panels(bt, j1 - j0, kr, kr * kPanel, bp, kr2 * kPanel);
+          }
           for (int64_t j = 0; j < j1 - j0; ++j) {
             const int64_t width = std::min(kPanel, ng - j * kPanel);
             const float* b_k = k0 + kr == K ? bias : nullptr;

@@ -35,17 +35,6 @@ int64_t ceil_div(int64_t a, int64_t b) {
   return (a + b - 1) / b;
 }
 
-// 32 bfloat16 [a0..a15 | b0..b15] -> pairs (a_j, b_j), j = 0..15.
-__m512i interleave_halves(__m512i v) {
-  const __m512i order = _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24,
-                                         8, 23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
-  return _mm512_permutexvar_epi16(order, v);
-}
-
-__m512i to_bf16(__m512 hi, __m512 lo) {
-  return reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-}
-
 }  // namespace
 
 void pack_pairs_along_rows(const float* src, int64_t rows, int64_t R, int64_t lds, uint32_t* dst,
@@ -57,7 +46,9 @@ void pack_pairs_along_rows(const float* src, int64_t rows, int64_t R, int64_t ld
       // Masked loads read zeros past R: an odd R's last pair gets its zero high half here.
       const __m512 lo = _mm512_maskz_loadu_ps(lanes(R - r), s + r);
       const __m512 hi = _mm512_maskz_loadu_ps(lanes(R - r - 16), s + r + 16);
-      _mm512_mask_storeu_epi32(d + r / 2, lanes(ceil_div(R - r, 2)), to_bf16(hi, lo));
+      // In order: bfloat16 r .. r + 31 are already the pairs of r / 2 .. r / 2 + 15.
+      const __m512i in_order = reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));
+      _mm512_mask_storeu_epi32(d + r / 2, lanes(ceil_div(R - r, 2)), in_order);
     }
   }
 }
@@ -72,7 +63,7 @@ void pack_pairs_across_rows(const float* src, int64_t R, int64_t cols, int64_t l
       const __mmask16 m = lanes(cols - j);
       const __m512 a = _mm512_maskz_loadu_ps(m, even + j);
       const __m512 b = odd ? _mm512_maskz_loadu_ps(m, odd + j) : _mm512_setzero_ps();
-      _mm512_mask_storeu_epi32(d + j, m, interleave_halves(to_bf16(b, a)));
+      _mm512_mask_storeu_epi32(d + j, m, pairs_of(a, b));
     }
   }
 }

@@ -14,6 +14,8 @@
 // Rounding is to nearest even, as the hardware's VCVTNE2PS2BF16 does.
 #pragma once
 
+#include <immintrin.h>
+
 #include <cstdint>
 
 namespace dd {
@@ -34,6 +36,16 @@ void pack_pairs_along_rows(const float* src, int64_t rows, int64_t R, int64_t ld
 // holds src[2q][j] and src[2q + 1][j].
 void pack_pairs_across_rows(const float* src, int64_t R, int64_t cols, int64_t lds, uint32_t* dst,
                             int64_t ldd);
+
+#ifdef __AVX512BF16__
+// 16 pairs (even[j], odd[j]) from two float vectors: what a pair row holds for 16 columns.
+inline __m512i pairs_of(__m512 even, __m512 odd) {
+  // cvtne2ps gives [even 0..15 | odd 0..15] as 32 bfloat16; the permutation interleaves them.
+  const __m512i order = _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24,
+                                         8, 23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  return _mm512_permutexvar_epi16(order, reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(odd, even)));
+}
+#endif
 
 // C [m, width] (+)= A [m, R] * B [R, width] over R2 = ceil(R/2) pair steps, width in 1..64, B one
 // pair panel; A read as `a_transposed` says. bias [m] (or nullptr) is added to every column;
