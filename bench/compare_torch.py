@@ -44,7 +44,7 @@ PEAK_GFLOPS = 333.0  # 2 cores x 2 FMA ports x 16 fp32 lanes x 2 flops x 2.6 GHz
 
 # Which binary holds which families: used only to say what was skipped because it was not built.
 BINARY_FAMILIES = {
-    "bench_conv": ["conv2d"],
+    "bench_conv": ["conv2d", "conv2d_bf16"],
     "bench_sample": ["grid_sample", "upsample"],
     "bench_norm": ["bn_relu"],
     "bench_ssim": ["ssim"],
@@ -149,6 +149,16 @@ def conv2d_case(torch, F, d):
     x = torch.randn(d["N"], d["C"], d["H"], d["W"])
     w = torch.randn(d["O"], d["C"], d["k"], d["k"]) / math.sqrt(d["C"] * d["k"] * d["k"])
     return (lambda: F.conv2d(x, w, None, d["s"], d.get("p", d["k"] // 2))), [x, w]
+
+
+def conv2d_bf16_case(torch, F, d):
+    """conv2d with bfloat16 products on float32 tensors, as ours with ConvPrecision::bf16: the
+    operands converted to bfloat16 inside the timed call and the output back to float32 (what
+    torch.autocast("cpu", dtype=torch.bfloat16) does around a convolution); the gradients reach
+    the float32 leaves through the conversions. oneDNN runs its AVX512-BF16 kernels for it."""
+    _, (x, w) = conv2d_case(torch, F, d)
+    stride, pad = d["s"], d.get("p", d["k"] // 2)
+    return (lambda: F.conv2d(x.bfloat16(), w.bfloat16(), None, stride, pad).float()), [x, w]
 
 
 def warp_grid(torch, n, h, w):
@@ -267,6 +277,7 @@ TORCH_CASES = {
     "encoder": lambda torch, F, d: network_case(torch, F, d, False),
     "depthnet": lambda torch, F, d: network_case(torch, F, d, True),
     "conv2d": conv2d_case,
+    "conv2d_bf16": conv2d_bf16_case,
     "grid_sample": grid_sample_case,
     "upsample": upsample_case,
     "ssim": ssim_case,
@@ -392,7 +403,7 @@ def add_derived(row):
     """speedup, and for conv2d the GFLOP/s of both sides and their fraction of the peak."""
     row["speedup"] = row["torch_ms"] / row["ours_ms"]
     family, mode, dims = parse_name(row["name"])
-    if family == "conv2d":
+    if family in ("conv2d", "conv2d_bf16"):
         gflop = conv2d_flops(dims, mode) / 1e9
         for side in ("ours", "torch"):
             row[f"{side}_gflops"] = gflop / (row[f"{side}_ms"] * 1e-3)

@@ -218,6 +218,65 @@ TEST_CASE("conv2d kernels in bf16 match a naive convolution", "[conv]") {
   }
 }
 
+// The op's policy: with the setting bf16, a pass runs in bf16 where conv2d_bf16_pays says so and
+// bit for bit as float32 elsewhere; a backward keeps the precision of its forward even when the
+// setting has changed since.
+TEST_CASE("conv2d takes bf16 only where it pays", "[conv]") {
+  REQUIRE(bf16::available());
+  Generator gen(11);
+  struct Grads {
+    std::vector<float> y, dx, dw;
+  };
+  auto run = [](const Tensor& x0, const Tensor& w0, const Tensor& g, ConvPrecision precision) {
+    Tensor x = x0.detach(), w = w0.detach();
+    x.set_requires_grad();
+    w.set_requires_grad();
+    Tensor y;
+    {
+      const ConvPrecisionGuard guard(precision);
+      y = conv2d(x, w, Tensor(), 1, 1, 1);
+    }
+    CHECK(conv_precision() == ConvPrecision::fp32);  // the guard restored it
+    sum(mul(y, g)).backward();                       // outside the guard
+    return Grads{y.to_vector(), x.grad().to_vector(), w.grad().to_vector()};
+  };
+  auto max_diff = [](const std::vector<float>& a, const std::vector<float>& b) {
+    double m = 0, scale = 0;
+    for (size_t i = 0; i < a.size(); ++i) {
+      m = std::max(m, double(std::fabs(a[i] - b[i])));
+      scale = std::max(scale, double(std::fabs(b[i])));
+    }
+    return m / scale;  // relative to the largest value
+  };
+  for (int64_t channels : {64, 16}) {
+    // 64 -> 64 over 16 x 32 = 512 columns pays in all three passes; 16 -> 16 in none.
+    INFO(channels << " channels in and out");
+    const Tensor x = Tensor::randn({1, channels, 16, 32}, gen);
+    const Tensor w = Tensor::randn({channels, channels, 3, 3}, gen, 0.f, 0.1f);
+    const Tensor g = Tensor::randn({1, channels, 16, 32}, gen);
+    const Grads fp32 = run(x, w, g, ConvPrecision::fp32);
+    const Grads half = run(x, w, g, ConvPrecision::bf16);
+    const std::vector<float>* pairs[][2] = {
+        {&fp32.y, &half.y}, {&fp32.dx, &half.dx}, {&fp32.dw, &half.dw}};
+    for (const auto& p : pairs) {
+      if (channels == 64) {
+        // bfloat16 keeps 8 significant bits: errors of order 2^-9 of the values, not 2^-24.
+        CHECK(max_diff(*p[1], *p[0]) > 1e-5);
+        CHECK(max_diff(*p[1], *p[0]) < std::ldexp(1.0, -6));
+      } else {
+        CHECK(*p[1] == *p[0]);
+      }
+    }
+  }
+}
+
+TEST_CASE("conv precision: names parse and bad ones are refused", "[conv]") {
+  CHECK(parse_conv_precision("fp32") == ConvPrecision::fp32);
+  CHECK(parse_conv_precision("bf16") == ConvPrecision::bf16);
+  CHECK_THROWS_WITH(parse_conv_precision("fp16"),
+                    Catch::Contains("expected \"fp32\" or \"bf16\", got \"fp16\""));
+}
+
 TEST_CASE("bf16 rounding is to nearest with ties to even", "[conv]") {
   // 1 + 2^-8 is halfway between 1 and 1 + 2^-7: the tie goes to the even 1; 1 + 3 * 2^-8 is
   // halfway between 1 + 2^-7 and 1 + 2^-6 and goes to the even 1 + 2^-6.

@@ -363,3 +363,14 @@ TEST_CASE("parity: conv2d matches PyTorch", "[parity]") {
         dd::conv2d(in[0], in[1], bias, pi(p, "stride"), pi(p, "padding"), pi(p, "dilation")));
   });
 }
+
+// bf16 products: the fixture's x, weight and gout are exact in bfloat16, so the products are exact
+// in float32 and the usual bounds hold (that bf16 is taken on this shape at all is checked in
+// test_conv.cpp, "conv2d takes bf16 only where it pays").
+TEST_CASE("parity: conv2d with bf16 products matches PyTorch", "[parity]") {
+  check_op("conv2d_bf16", [](const json& p, std::vector<Tensor>& in) {
+    const dd::ConvPrecisionGuard precision(dd::ConvPrecision::bf16);
+    return one(
+        dd::conv2d(in[0], in[1], in.at(2), pi(p, "stride"), pi(p, "padding"), pi(p, "dilation")));
+  });
+}

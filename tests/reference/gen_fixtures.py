@@ -52,6 +52,11 @@ def f32(t):
     return t.to(torch.float32).to(torch.float64)
 
 
+def bf16(t):
+    """Rounds to bfloat16 (to nearest, ties to even) and returns float64 holding those values."""
+    return t.to(torch.bfloat16).to(torch.float64)
+
+
 def randn(*shape, std=1.0):
     return f32(torch.randn(shape, dtype=torch.float64) * std)
 
@@ -98,11 +103,12 @@ def kaiming(cout, cin, k):
     return randn(cout, cin, k, k, std=1.0 / (cin * k * k) ** 0.5)
 
 
-def make(op, inputs, grads, fn, params=None, int_outputs=()):
+def make(op, inputs, grads, fn, params=None, int_outputs=(), gout_rounding=f32):
     """A case: `fn(**inputs)` returns the differentiable output "out" (or a dict of outputs, in which
-    "out" is the differentiable one; names in `int_outputs` hold exact integers)."""
+    "out" is the differentiable one; names in `int_outputs` hold exact integers). `gout_rounding`
+    makes the output gradient exact in the op's arithmetic (bf16 for the bf16 convolution)."""
     return dict(op=op, inputs=inputs, grads=list(grads), fn=fn, params=params or {},
-                int_outputs=list(int_outputs))
+                int_outputs=list(int_outputs), gout_rounding=gout_rounding)
 
 
 # ---- elementwise ----
@@ -402,6 +408,17 @@ for _n, _cin, _cout, _k, _s, _p, _hw in [(1, 16, 24, 3, 1, 1, (12, 14)), (1, 32,
                     dict(stride=_s, padding=_p, dilation=1, bias=True))
 
 
+# bf16 products (ConvPrecision::bf16): inputs and gout exact in bfloat16, so that every product is
+# exact in float32 and the float64 reference holds for our bf16 kernels as for the float32 ones.
+# 64 channels in and out over 512 columns: the smallest shape on which the op takes bf16 for all
+# three passes (conv2d_bf16_pays).
+@case("conv2d_bf16-k3_s1_p1_d1_bias_n1_64to64")
+def _conv_bf16():
+    ins = dict(x=bf16(randn(1, 64, 16, 32)), weight=bf16(kaiming(64, 64, 3)), bias=randn(64, std=0.5))
+    return make("conv2d_bf16", ins, list(ins), lambda x, weight, bias: F.conv2d(x, weight, bias, 1, 1),
+                dict(stride=1, padding=1, dilation=1, bias=True), gout_rounding=bf16)
+
+
 # ---- batch norm ----
 
 BN_SHAPE = (2, 4, 5, 7)
@@ -617,7 +634,7 @@ def run_case(name, build):
         tensors[k] = v.detach()
     out = outs["out"]
     if c["grads"]:
-        gout = randn(*out.shape)
+        gout = c["gout_rounding"](randn(*out.shape))
         tensors["gout"] = gout
         grads = torch.autograd.grad((out * gout).sum(), [inputs[k] for k in c["grads"]])
         for k, g in zip(c["grads"], grads):
