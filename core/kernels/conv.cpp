@@ -468,40 +468,80 @@ __attribute__((noinline)) void im2col_vec(const float* x, const Geo& g, const Ti
 }
 
 #ifdef __AVX512BF16__
-// im2col_vec for bf16: rows k and k + 1 of the column matrix together, written as one row of
-// pairs (dst + (k - k0) / 2 * ldr, offsets of a plan made with the pair panels' stride); an
-// odd last row is paired with zeros. This skips the float panel and its conversion.
+// One row k of the column matrix under a vector plan: its input pointer (channel and tap applied)
+// and tap masks, as im2col_vec's loop computes them; rows come from a RowCursor in order.
+struct PlanRow {
+  const float* xk;
+  const __mmask16 *m0, *m1;
+};
+
+class RowCursor {
+ public:
+  RowCursor(const float* x, const Geo& g, const Tile& t, int64_t k0)
+      : x_(x), g_(g), t_(t), c_(k0 / g.kk), kh_((k0 % g.kk) / g.kW), kw_(k0 % g.kW) {}
+  PlanRow next() {
+    const PlanRow r{x_ + c_ * g_.H * g_.W + (kh_ * g_.d - g_.pad) * g_.W + kw_ * g_.d - g_.pad,
+                    t_.mask0[kh_ * g_.kW + kw_], t_.mask1[kh_ * g_.kW + kw_]};
+    if (++kw_ == g_.kW) {
+      kw_ = 0;
+      if (++kh_ == g_.kk / g_.kW) kh_ = 0, ++c_;
+    }
+    return r;
+  }
+
+ private:
+  const float* x_;
+  const Geo& g_;
+  const Tile& t_;
+  int64_t c_, kh_, kw_;
+};
+
+// The 16 lanes of vector v of a row (zeros where the plan's masks say padding).
+template <int S>
+__m512 row_lanes(const PlanRow& r, const Tile& t, int v) {
+  __m512 val = r.m0[v] ? load_strided<S>(r.xk + t.base0[v], r.m0[v]) : _mm512_setzero_ps();
+  if (r.m1[v]) val = _mm512_mask_mov_ps(val, r.m1[v], load_strided<S>(r.xk + t.base1[v], r.m1[v]));
+  return val;
+}
+
+// im2col into pair panels (the forward's B), for a plan made with the pair panels' stride: rows
+// k and k + 1 together as one row of pairs at dst + (k - k0) / 2 * ldr; an odd last row is
+// paired with zeros. This skips the float panel and its conversion.
 template <int S>
 __attribute__((noinline)) void im2col_vec_pairs(const float* x, const Geo& g, const Tile& t,
                                                 int64_t k0, int64_t k1, uint32_t* dst,
                                                 int64_t ldr) {
-  const int64_t HW = g.H * g.W, kH = g.kk / g.kW;
-  int64_t c = k0 / g.kk, kh = (k0 % g.kk) / g.kW, kw = k0 % g.kW;
-  // Row k's input pointer and tap masks; then on to row k + 1.
-  auto take_row = [&](const float*& xk, const __mmask16*& m0, const __mmask16*& m1) {
-    xk = x + c * HW + (kh * g.d - g.pad) * g.W + kw * g.d - g.pad;
-    m0 = t.mask0[kh * g.kW + kw];
-    m1 = t.mask1[kh * g.kW + kw];
-    if (++kw == g.kW) {
-      kw = 0;
-      if (++kh == kH) kh = 0, ++c;
-    }
-  };
-  auto lanes_of = [&](const float* xk, const __mmask16* m0, const __mmask16* m1, int v) {
-    __m512 val = m0[v] ? load_strided<S>(xk + t.base0[v], m0[v]) : _mm512_setzero_ps();
-    if (m1[v]) val = _mm512_mask_mov_ps(val, m1[v], load_strided<S>(xk + t.base1[v], m1[v]));
-    return val;
-  };
+  RowCursor rows(x, g, t, k0);
   for (int64_t k = k0; k < k1; k += 2) {
-    const float *xa, *xb = nullptr;
-    const __mmask16 *a0, *a1, *b0 = nullptr, *b1 = nullptr;
-    take_row(xa, a0, a1);
-    if (k + 1 < k1) take_row(xb, b0, b1);
+    const PlanRow even = rows.next();
+    const bool has_odd = k + 1 < k1;
+    const PlanRow odd = has_odd ? rows.next() : even;
     uint32_t* row = dst + (k - k0) / 2 * ldr;
     for (int v = 0; v < t.count; ++v) {
-      const __m512 even = lanes_of(xa, a0, a1, v);
-      const __m512 odd = xb ? lanes_of(xb, b0, b1, v) : _mm512_setzero_ps();
-      _mm512_storeu_si512(row + t.voff[v], bf16::pairs_of(even, odd));
+      const __m512 hi = has_odd ? row_lanes<S>(odd, t, v) : _mm512_setzero_ps();
+      _mm512_storeu_si512(row + t.voff[v], bf16::pairs_of(row_lanes<S>(even, t, v), hi));
+    }
+  }
+}
+
+// im2col into rows of pairs along the columns (the weight gradient's A: its reduction runs along
+// the tile's ng columns), for a plan made without panels (vector v at column 16 v): row k at
+// dst + (k - k0) * ldr, ceil(ng / 2) pairs, an odd last column paired with a zero.
+template <int S>
+__attribute__((noinline)) void im2col_vec_row_pairs(const float* x, const Geo& g, const Tile& t,
+                                                    int64_t k0, int64_t k1, int64_t ng,
+                                                    uint32_t* dst, int64_t ldr) {
+  RowCursor rows(x, g, t, k0);
+  const int64_t pairs = (ng + 1) / 2;
+  for (int64_t k = k0; k < k1; ++k) {
+    const PlanRow r = rows.next();
+    uint32_t* row = dst + (k - k0) * ldr;
+    for (int v = 0; v < t.count; v += 2) {
+      const __m512 lo = row_lanes<S>(r, t, v);
+      const __m512 hi = v + 1 < t.count ? row_lanes<S>(r, t, v + 1) : _mm512_setzero_ps();
+      // Columns 16 v .. 16 v + 31 in order are already pairs 8 v .. 8 v + 15.
+      const __m512i in_order = reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));
+      _mm512_mask_storeu_epi32(row + 8 * v, lanes(pairs - 8 * v), in_order);
     }
   }
 }
@@ -558,6 +598,21 @@ void im2col_pairs(const float* x, const Geo& g, const Tile& t, int64_t k0, int64
   }
 #else
   (void)x, (void)g, (void)t, (void)k0, (void)k1, (void)dst;
+  throw_error("bf16 convolution: this build has no AVX512-BF16 kernels");
+#endif
+}
+
+// im2col for a vector plan without panels into rows of pairs (see im2col_vec_row_pairs).
+void im2col_row_pairs(const float* x, const Geo& g, const Tile& t, int64_t k0, int64_t k1,
+                      int64_t ng, uint32_t* dst, int64_t ldr) {
+#ifdef __AVX512BF16__
+  if (g.s == 1) {
+    im2col_vec_row_pairs<1>(x, g, t, k0, k1, ng, dst, ldr);
+  } else {
+    im2col_vec_row_pairs<2>(x, g, t, k0, k1, ng, dst, ldr);
+  }
+#else
+  (void)x, (void)g, (void)t, (void)k0, (void)k1, (void)ng, (void)dst, (void)ldr;
   throw_error("bf16 convolution: this build has no AVX512-BF16 kernels");
 #endif
 }
@@ -1034,10 +1089,14 @@ void conv2d_backward_weight(const float* dy, const float* x, float* dw, float* d
       if (half && !vec_cout) bf16::pack_pairs_along_rows(a, Cout, ng, lda, ap, nt2);
       for (int64_t k0 = klo; k0 < khi; k0 += kRowsChunk) {
         const int64_t k1 = std::min(khi, k0 + kRowsChunk), kr = k1 - k0;
-        im2col(x, g, tile, k0, k1, cols, ntile);
+        if (half && vec_cout && tile.vec) {  // A straight into pairs: no float rows needed
+          im2col_row_pairs(x, g, tile, k0, k1, ng, ap, nt2);
+        } else {
+          im2col(x, g, tile, k0, k1, cols, ntile);
+          if (half && vec_cout) bf16::pack_pairs_along_rows(cols, kr, ng, ntile, ap, nt2);
+        }
         if (vec_cout) {
           // dW^T rows [k0, k1) (+)= cols [kr, ng] * dy^T [ng, Cout]
-          if (half) bf16::pack_pairs_along_rows(cols, kr, ng, ntile, ap, nt2);
           for (int64_t j = 0; j * kPanel < Cout; ++j) {
             const int64_t width = std::min(kPanel, Cout - j * kPanel);
             float* c = dwt + k0 * cout16 + j * kPanel;

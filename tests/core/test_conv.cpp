@@ -130,6 +130,8 @@ std::vector<Case> kernel_cases() {
       {"few outputs: 1x1 taps", make_shape(1, 7, 5, 40, 2, 1, 1, 0, 1), true},
       {"few outputs: one output pixel", make_shape(2, 3, 3, 3, 3, 3, 1, 0, 1), true},
       {"five outputs stay on the GEMM path", make_shape(2, 16, 7, 26, 5, 3, 1, 0, 1), true},
+      {"an odd number of columns in the last tile (bf16: a half-empty pair), dW along Cout",
+       make_shape(1, 8, 5, 109, 20, 3, 1, 1, 1), true},
   };
 }
 
