@@ -2,7 +2,9 @@
 // stem and the 3x3 layers) at inputs 128x416 and 192x640, batch 1 and 4.
 //   conv2d/fwd/<shape>     conv2d_forward
 //   conv2d/fwdbwd/<shape>  conv2d_forward + conv2d_backward_input + conv2d_backward_weight
-//   conv2d_bf16/...        the same with bf16 products (ConvPrecision::bf16), encoder shapes only
+//   conv2d_bf16/...        the same with bf16 products (ConvPrecision::bf16) in every pass
+// Shapes: the encoder's at 128x416 and 192x640, the demo's (192x64) deepest and decoder layers,
+// and the disparity head.
 // The raw kernels are timed (no Tensor, no autograd), so the numbers are the kernel's own.
 // GFLOPs is a rate: 2*N*Cout*Ho*Wo*Cin*k*k per forward, three times that for fwdbwd.
 // Names follow bench/compare_torch.py ("N1_C64_H32_W104_O64_k3_s1", padding k/2).
@@ -80,6 +82,35 @@ void register_all() {
           dd::bench::add("conv2d_bf16/" + mode + tag,
                          [h, backward](benchmark::State& st) { run(st, h, backward); });
         }
+      }
+    }
+  }
+  // The demo's (192x64, batch 4) shapes where the two precisions part ways (conv2d_bf16_pays):
+  // the deepest encoder layers (48 and 192 columns) and the decoder's 32- and 16-channel layers
+  // (reflection-padded by the decoder itself, so no padding here).
+  {
+    struct DemoShape {
+      int64_t c, h, w, o, pad;
+    };
+    const DemoShape demo[] = {{512, 2, 6, 512, 1},
+                              {256, 4, 12, 256, 1},
+                              {96, 34, 98, 32, 0},
+                              {32, 34, 98, 16, 0},
+                              {16, 66, 194, 16, 0}};
+    for (const DemoShape& d : demo) {
+      dd::Conv2dShape s = shape(4, d.c, d.h, d.w, d.o, 3, 1);
+      s.padding = d.pad;
+      const std::string tag = "N4_C" + std::to_string(d.c) + "_H" + std::to_string(d.h) + "_W" +
+                              std::to_string(d.w) + "_O" + std::to_string(d.o) + "_k3_s1" +
+                              (d.pad == 0 ? "_p0" : "");
+      for (bool backward : {false, true}) {
+        const std::string mode = backward ? "fwdbwd/" : "fwd/";
+        dd::bench::add("conv2d/" + mode + tag,
+                       [s, backward](benchmark::State& st) { run(st, s, backward); });
+        dd::Conv2dShape h = s;
+        h.precision = dd::ConvPrecision::bf16;
+        dd::bench::add("conv2d_bf16/" + mode + tag,
+                       [h, backward](benchmark::State& st) { run(st, h, backward); });
       }
     }
   }

@@ -379,11 +379,12 @@ struct Tile {
   __mmask16 mask0[kMaxTaps][kMaxVec], mask1[kMaxTaps][kMaxVec];
 };
 
-// Plans columns [g0, g0 + ng), ng <= kTileCols, with the destination layout of make_runs.
+// Whether plan_tile makes a vector plan for this geometry (else runs).
 bool vector_plan(const Geo& g) {
   return g.Wo >= 16 && (g.s == 1 || g.s == 2) && g.kk <= kMaxTaps;
 }
 
+// Plans columns [g0, g0 + ng), ng <= kTileCols, with the destination layout of make_runs.
 void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstride, Tile& t) {
   t.vec = vector_plan(g);
   if (!t.vec) {
@@ -759,8 +760,9 @@ bool conv2d_bf16_pays(const Conv2dShape& s, ConvPass pass) {
 //   by output channels (fewer than 4 panels per thread): the whole column matrix is packed once
 //     by all threads together, then each thread multiplies its own rows of W.
 // A tile that spans two images is computed into a scratch tile and scattered to y.
-// bf16: W is packed into pairs once, and each packed panel of columns into pairs after im2col;
-// kc is even unless it is all of K, so a block of K starts on a pair.
+// bf16: W is packed into pairs once per call; the columns are written as pairs by im2col under a
+// vector plan, else packed into pairs after it. kc is even unless it is all of K, so a block of
+// K starts on a pair.
 void conv2d_forward(const float* x, const float* w, const float* bias, float* y,
                     const Conv2dShape& s) {
   if (conv2d_few_outputs_applies(s)) return conv2d_few_outputs_forward(x, w, bias, y, s);
