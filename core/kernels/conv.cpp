@@ -737,16 +737,20 @@ void pack_panels(const float* src, int64_t n, int64_t R, int64_t stride, uint32_
 
 }  // namespace
 
+// The thresholds come from the demo's step profiled with every pass in bf16 against float32
+// (docs/BENCHMARKS.md section 6): the passes that lost were the 1x1 downsampling layers (a
+// reduction of 64-256 too short for the conversions), the forward and dx of the deepest layers
+// (48-192 columns: W's conversion is not repaid) and the dx and dW of the 16-channel layers.
 bool conv2d_bf16_pays(const Conv2dShape& s, ConvPass pass) {
-  if (conv2d_few_outputs_applies(s)) return false;
+  if (conv2d_few_outputs_applies(s) || s.K() < 256) return false;
   const int64_t columns = s.N * s.P();
   switch (pass) {
-    case ConvPass::forward:  // A = W (reused by every column), B = columns (by every output)
-      return columns >= 512 && s.Cout >= 64;
-    case ConvPass::input_grad:  // the same with the roles of Cin and Cout exchanged
-      return columns >= 512 && s.Cin >= 64;
-    case ConvPass::weight_grad:  // A and B are both tiles of the batch, reused across Cout and K
-      return s.Cout >= 64;
+    case ConvPass::forward:  // W converted whole, then reused by every column
+      return columns >= 256 && s.Cout >= 16;
+    case ConvPass::input_grad:  // W^T converted whole, reused by every column of dy
+      return columns >= 192 && s.Cin >= 32;
+    case ConvPass::weight_grad:  // tiles of the batch converted, reused across Cout and K
+      return s.Cout >= 32;
   }
   return false;
 }

@@ -49,8 +49,9 @@ struct Conv2dShape {
 
 // Whether bf16 makes a pass of this convolution faster (conv2d, the op, asks before each pass).
 // The operands are converted to bfloat16 pairs on every call, and that pays only when each
-// converted element feeds enough products: the weights (converted whole) need many columns
-// N*P, the packed columns many output rows (measured: docs/BENCHMARKS.md section 6).
+// converted element feeds enough products: a reduction K of at least 256, the weights
+// (converted whole) enough columns N*P, the batch's tiles enough channels (measured:
+// docs/BENCHMARKS.md section 6).
 enum class ConvPass { forward, input_grad, weight_grad };
 bool conv2d_bf16_pays(const Conv2dShape& s, ConvPass pass);
 
