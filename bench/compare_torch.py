@@ -51,6 +51,7 @@ BINARY_FAMILIES = {
     "bench_plane_sweep": ["cost_volume", "cost_volume_fs"],
     "bench_networks": ["encoder", "depthnet"],
     "bench_optim": ["adam"],
+    "bench_peak": ["peak"],
 }
 
 # Suffixes Google Benchmark appends to a registered name (UseRealTime(), Iterations(n), ...).

@@ -1,8 +1,8 @@
 // The bfloat16 GEMM of the convolutions (Conv2dShape::precision == ConvPrecision::bf16): the
 // same panel layout and register blocking as the float32 micro-kernel of conv.cpp, with the
 // operands rounded to bfloat16 and multiplied by AVX512-BF16's dot product, which on this
-// machine does twice the float32 FMA's multiply-adds per cycle (426 against 206 GFLOP/s on one
-// core, docs/BENCHMARKS.md section 6). Accumulation stays float32.
+// machine does twice the float32 FMA's multiply-adds per cycle (bench/bench_peak: 417 against
+// 211 GFLOP/s on one core, docs/BENCHMARKS.md section 6). Accumulation stays float32.
 //
 // Vocabulary (as in conv.cpp): C [M, width] (+)= A [M, R] * B [R, width]. VDPBF16PS multiplies
 // pairs along the reduction, so both operands are stored as "pairs": a uint32 holding the
