@@ -13,6 +13,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/file_io.h"
+#include "core/ops.h"
 #include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/data/image_io.h"
 #include "dynamicdepth/model.h"
@@ -75,6 +76,7 @@ Tensor mask_tensor(const cv::Mat& labels, int64_t w, int64_t h) {
 Command add_infer(CLI::App& app) {
   struct Args {
     std::string checkpoint, out = "outputs/infer", folder, video, masks, intrinsics, gt;
+    std::string conv_precision = "fp32";
     std::vector<std::string> pair;
     int64_t max_frames = 0;
   };
@@ -91,7 +93,13 @@ Command add_infer(CLI::App& app) {
   app.add_option("--gt", a->gt, "folder of 16-bit ground-truth depth PNGs (NAME.png) for errors");
   app.add_option("--max-frames", a->max_frames, "stop after this many target frames (0 = all)");
   app.add_option("--out", a->out, "output folder")->capture_default_str();
+  app.add_option("--conv-precision", a->conv_precision,
+                 "fp32, or bf16: bfloat16 products in the convolutions (CPUs with AVX512-BF16; "
+                 "docs/BENCHMARKS.md section 6)")
+      ->capture_default_str();
   return [a]() {
+    // Refuses a bad name or bf16 on a CPU without it before any work.
+    const ConvPrecisionGuard precision(parse_conv_precision(a->conv_precision));
     const int sources = int(!a->pair.empty()) + int(!a->folder.empty()) + int(!a->video.empty());
     if (sources != 1) {
       std::fprintf(stderr, "ddepth infer: give exactly one of --pair, --folder, --video\n");
@@ -213,9 +221,10 @@ Command add_infer(CLI::App& app) {
       ++done;
     }
     std::printf(
-        "%lld frames at %lldx%lld: %.2f frames/s (network and DOMD, no I/O); outputs in %s\n",
+        "%lld frames at %lldx%lld: %.2f frames/s (network and DOMD, no I/O, %s convolutions); "
+        "outputs in %s\n",
         static_cast<long long>(done), static_cast<long long>(W), static_cast<long long>(H),
-        seconds > 0 ? done / seconds : 0.0, a->out.c_str());
+        seconds > 0 ? done / seconds : 0.0, a->conv_precision.c_str(), a->out.c_str());
     return 0;
   };
 }

@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -306,6 +307,52 @@ TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel pe
   const std::string ply = dd_test::read_all(inf / "000001.ply");
   CHECK(ply.rfind("ply\n", 0) == 0);
   CHECK(ply.find("element vertex 4096\n") != std::string::npos);
+}
+
+// bf16 applies to the layers where it pays (conv2d_bf16_pays): with encoder width 32 at 64x64 the
+// first stage's 3x3 convolutions (32 channels over 16x16 = 256 columns) are such layers, so the
+// depth must change, but only as far as 8-bit products move it: the point clouds' depths (float
+// in the PLY; the 16-bit PNG's steps would hide it) differ at almost every pixel by about 3e-5 of
+// the depth on average for this barely trained net; 1e-3 leaves margin.
+TEST_CASE("ddepth infer --conv-precision bf16 gives nearly float32's depth", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run", "--set encoder_width=32").status == 0);
+  for (const char* p : {"fp32", "bf16"}) {
+    const Run r = ddepth(std::string("infer --checkpoint run/checkpoint.safetensors --folder "
+                                     "synth/seq_004/rgb --max-frames 2 --conv-precision ") +
+                             p + " --out " + p,
+                         t.dir.path());
+    INFO(r.output);
+    REQUIRE(r.status == 0);
+    CHECK(says(r, std::string(p) + " convolutions"));
+  }
+  // z of every vertex: binary PLY records of x, y, z (float) and r, g, b (uchar).
+  auto depths = [&](const char* run) {
+    const std::string ply = dd_test::read_all(t.dir.path() / run / "000001.ply");
+    const std::string end = "end_header\n";
+    const size_t body = ply.find(end) + end.size(), record = 3 * sizeof(float) + 3;
+    std::vector<float> z((ply.size() - body) / record);
+    for (size_t i = 0; i < z.size(); ++i)
+      std::memcpy(&z[i], ply.data() + body + i * record + 2 * sizeof(float), sizeof(float));
+    return z;
+  };
+  const std::vector<float> a = depths("fp32"), b = depths("bf16");
+  REQUIRE(a.size() == 4096);
+  REQUIRE(b.size() == a.size());
+  double rel = 0;
+  size_t differ = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    rel += std::fabs(a[i] - b[i]) / a[i];
+    differ += a[i] != b[i];
+  }
+  CHECK(differ > a.size() / 2);
+  CHECK(rel / double(a.size()) < 1e-3);
+  const Run bad = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb "
+      "--conv-precision fp16",
+      t.dir.path());
+  CHECK(bad.status != 0);
+  CHECK(says(bad, "expected \"fp32\" or \"bf16\", got \"fp16\""));
 }
 
 TEST_CASE("ddepth infer reads a video file frame by frame", "[cli]") {
