@@ -113,8 +113,9 @@ Tensor masked_select(const Tensor& a, const Tensor& mask);
 
 // ---- convolution : core/ops/conv.cpp ----
 // x [N, Cin, H, W], weight [Cout, Cin, kH, kW], bias [Cout] or undefined -> [N, Cout, Ho, Wo].
-// Its products are computed in conv_precision() (see ConvPrecision in core/kernels/conv.h), fixed
-// at the forward call for its backward too.
+// With conv_precision() bf16 (see ConvPrecision in core/kernels/conv.h) each pass for which
+// conv2d_bf16_pays runs with bf16 products, the others in float32; chosen at the forward call,
+// for its backward too.
 Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(), int stride = 1,
               int padding = 0, int dilation = 1);
 

@@ -130,7 +130,8 @@ Config load_config(const std::string& path) {
   return config_from_json(read_file(path), path);
 }
 
-void apply_overrides(Config& c, const std::vector<std::string>& overrides) {
+void apply_overrides(Config& config, const std::vector<std::string>& overrides) {
+  Config c = config;  // all or nothing: a refused override leaves `config` as it was
   for (const std::string& o : overrides) {
     const size_t eq = o.find('=');
     DD_CHECK(eq != std::string::npos && eq > 0, "--set ", o, ": expected key=value");
@@ -148,6 +149,7 @@ void apply_overrides(Config& c, const std::vector<std::string>& overrides) {
     set_key(c, key, value, "--set");
   }
   validate(c);
+  config = c;
 }
 
 std::string config_to_json(const Config& c) {

@@ -85,9 +85,10 @@ struct Config {
   double smoothness_weight = 1e-3;
   uint64_t seed = 0;
   int64_t threads = 2;
-  // The convolutions' products in training: "fp32", or "bf16" (both operands rounded to bfloat16,
-  // float32 sums; about 1.4x faster convolutions where the CPU has AVX512-BF16, docs/BENCHMARKS.md
-  // section 6). Evaluation and inference compute in float32 either way.
+  // The convolutions' products in the training steps: "fp32", or "bf16" (both operands rounded to
+  // bfloat16, float32 sums, on the passes where that is faster; needs AVX512-BF16; the demo's
+  // step about 12 % shorter at the same accuracy, docs/BENCHMARKS.md section 6). Validation and
+  // `ddepth eval` compute in float32; `ddepth infer --conv-precision` chooses for itself.
   std::string conv_precision = "fp32";
 
   // ---- augmentation ----
@@ -107,7 +108,7 @@ struct Config {
 Config config_from_json(const std::string& json_text, const std::string& source);
 // Reads a file (errors name the file).
 Config load_config(const std::string& path);
-// Applies "key=value" overrides (value parsed as the key's type).
+// Applies "key=value" overrides (value parsed as the key's type); if one is refused, none is.
 void apply_overrides(Config& config, const std::vector<std::string>& overrides);
 // The full config as pretty JSON (what a checkpoint stores).
 std::string config_to_json(const Config& config);

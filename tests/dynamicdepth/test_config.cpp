@@ -45,6 +45,11 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(apply_overrides(c, {"lr"}), Catch::Contains("expected key=value"));
   CHECK_THROWS_WITH(apply_overrides(c, {"occluded_voxels=max"}),
                     Catch::Contains("'occluded_voxels' must be nearest_visible or feature_max"));
+  CHECK_THROWS_WITH(apply_overrides(c, {"conv_precision=fp16"}),
+                    Catch::Contains("'conv_precision' must be fp32 or bf16, got 'fp16'"));
+  // Each refusal above left c as it was (else the next check would meet the last bad value).
+  CHECK(c.occluded_voxels == "nearest_visible");
+  CHECK(c.conv_precision == "fp32");
   CHECK_THROWS_WITH(apply_overrides(c, {"multi_reprojection=some"}),
                     Catch::Contains("'multi_reprojection' must be all, reliable or consistent"));
   CHECK_THROWS_WITH(
