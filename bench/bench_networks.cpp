@@ -7,6 +7,8 @@
 //   depthnet/*   : disparities = DepthDecoder(ResNet18Encoder(x)) at 128x416 and 64x192 (the
 //                  decoder needs multiples of 32; 208 is not); fwdbwd backpropagates
 //                  sum(d_s * g_s) over the four scales.
+//   encoder_bf16/*, depthnet_bf16/* : the same with ConvPrecision::bf16 set (each convolution
+//                  pass in bf16 where conv2d_bf16_pays), against torch.autocast's bfloat16.
 // fwd runs under NoGradGuard (no graph is recorded), as torch.no_grad() on the PyTorch side.
 #include <benchmark/benchmark.h>
 
@@ -15,6 +17,7 @@
 
 #include "bench/bench_util.h"
 #include "core/autograd.h"
+#include "core/ops.h"
 #include "nn/decoders.h"
 #include "nn/resnet.h"
 
@@ -23,7 +26,8 @@ namespace {
 using dd::Tensor;
 
 void network(benchmark::State& state, int64_t N, int64_t H, int64_t W, bool with_decoder,
-             bool backward) {
+             bool backward, dd::ConvPrecision precision) {
+  const dd::ConvPrecisionGuard guard(precision);
   dd::Generator gen(1);
   dd::nn::ResNet18Encoder encoder(1, gen);
   dd::nn::DepthDecoder decoder(gen);
@@ -60,9 +64,12 @@ void network(benchmark::State& state, int64_t N, int64_t H, int64_t W, bool with
 }  // namespace
 
 int main(int argc, char** argv) {
-  for (const char* family : {"encoder", "depthnet"}) {
+  for (const std::string family : {"encoder", "depthnet", "encoder_bf16", "depthnet_bf16"}) {
+    const dd::ConvPrecision precision = family.find("_bf16") != std::string::npos
+                                            ? dd::ConvPrecision::bf16
+                                            : dd::ConvPrecision::fp32;
     for (const char* mode : {"fwd", "fwdbwd"}) {
-      const bool dec = std::string(family) == "depthnet";
+      const bool dec = family.rfind("depthnet", 0) == 0;
       // The decoder needs H and W divisible by 32 (five x2 upsamplings meet the encoder maps), so
       // the small depthnet case is 64x192 where the encoder alone runs at 64x208.
       const std::pair<int64_t, int64_t> small =
@@ -70,10 +77,10 @@ int main(int argc, char** argv) {
       for (auto [H, W] : {std::pair<int64_t, int64_t>{128, 416}, small}) {
         for (int64_t N : {1, 4}) {
           const bool bwd = std::string(mode) == "fwdbwd";
-          const std::string name = std::string(family) + "/" + mode + "/N" + std::to_string(N) +
-                                   "_H" + std::to_string(H) + "_W" + std::to_string(W);
+          const std::string name = family + "/" + mode + "/N" + std::to_string(N) + "_H" +
+                                   std::to_string(H) + "_W" + std::to_string(W);
           dd::bench::add(
-              name, [=](benchmark::State& s) { network(s, N, H, W, dec, bwd); }, 0.5);
+              name, [=](benchmark::State& s) { network(s, N, H, W, dec, bwd, precision); }, 0.5);
         }
       }
     }

@@ -49,7 +49,7 @@ BINARY_FAMILIES = {
     "bench_norm": ["bn_relu"],
     "bench_ssim": ["ssim"],
     "bench_plane_sweep": ["cost_volume", "cost_volume_fs"],
-    "bench_networks": ["encoder", "depthnet"],
+    "bench_networks": ["encoder", "depthnet", "encoder_bf16", "depthnet_bf16"],
     "bench_optim": ["adam"],
     "bench_peak": ["peak"],
 }
@@ -265,6 +265,23 @@ def network_case(torch, F, d, with_decoder):
     return forward, params
 
 
+def autocast_bf16(case):
+    """A network case run under torch.autocast("cpu", dtype=torch.bfloat16), PyTorch's mixed
+    precision on the CPU (its convolutions in bfloat16, through oneDNN's AVX512-BF16 kernels):
+    the counterpart of ours with ConvPrecision::bf16. Backward runs outside the context, as
+    PyTorch's documentation asks."""
+    def make(torch, F, d):
+        forward, leaves = case(torch, F, d)
+
+        def mixed():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return forward()
+
+        return mixed, leaves
+
+    return make
+
+
 def adam_case(torch, F, d):
     """torch.optim.Adam's step over one parameter of P floats with a fixed gradient (the defaults:
     no foreach or fused kernel is asked for, as a user's script would not)."""
@@ -277,6 +294,8 @@ def adam_case(torch, F, d):
 TORCH_CASES = {
     "encoder": lambda torch, F, d: network_case(torch, F, d, False),
     "depthnet": lambda torch, F, d: network_case(torch, F, d, True),
+    "encoder_bf16": autocast_bf16(lambda torch, F, d: network_case(torch, F, d, False)),
+    "depthnet_bf16": autocast_bf16(lambda torch, F, d: network_case(torch, F, d, True)),
     "conv2d": conv2d_case,
     "conv2d_bf16": conv2d_bf16_case,
     "grid_sample": grid_sample_case,

@@ -21,9 +21,10 @@ JOBS=${JOBS:-$(nproc)}
 BUILD_PACKAGES=(g++ cmake make libeigen3-dev catch2 nlohmann-json3-dev libstb-dev libcli11-dev
   libbenchmark-dev libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libopencv-videoio-dev)
-# What the PyTorch comparison needs (bench only): torch, and OpenBLAS so torch's BLAS is not the
-# slow reference one (see ENGINE.md).
-TORCH_PACKAGES=(python3-torch libopenblas0-openmp)
+# What the PyTorch comparison needs (bench only): torch, torchvision (the network rows build their
+# reference ResNet18 from it, tests/reference/nn_reference.py), and OpenBLAS so torch's BLAS is not
+# the slow reference one (see ENGINE.md).
+TORCH_PACKAGES=(python3-torch python3-torchvision libopenblas0-openmp)
 
 ensure_packages() {
   local missing=()
