@@ -40,13 +40,13 @@ void network(benchmark::State& state, int64_t N, int64_t H, int64_t W, bool with
     if (with_decoder) outs = decoder.forward(outs);
     for (const Tensor& o : outs) seeds.push_back(Tensor::rand(o.shape(), gen, -1.f, 1.f));
   }
-  for (auto _ : state) {
+  auto step = [&] {
     if (!backward) {
       dd::NoGradGuard no_grad;
       std::vector<Tensor> outs = encoder.forward(x);
       if (with_decoder) outs = decoder.forward(outs);
       benchmark::DoNotOptimize(outs.back().data());
-      continue;
+      return;
     }
     encoder.zero_grad();
     decoder.zero_grad();
@@ -58,7 +58,12 @@ void network(benchmark::State& state, int64_t N, int64_t H, int64_t W, bool with
     }
     loss.backward();
     benchmark::DoNotOptimize(encoder.conv1->weight.grad().data());
-  }
+  };
+  // One untimed step first: a step of 0.2-0.8 s runs only once or twice in the minimum time, and
+  // the first one pays the storage pool's first allocations (page faults), which a training step
+  // after the first never does.
+  step();
+  for (auto _ : state) step();
 }
 
 }  // namespace
