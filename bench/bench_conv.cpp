@@ -55,6 +55,19 @@ dd::Conv2dShape shape(int64_t n, int64_t c, int64_t h, int64_t w, int64_t o, int
   return s;
 }
 
+// conv2d/<fwd|fwdbwd>/<tag> and conv2d_bf16/<fwd|fwdbwd>/<tag> for one shape.
+void add_both_precisions(const dd::Conv2dShape& s, const std::string& tag) {
+  for (bool backward : {false, true}) {
+    const std::string mode = backward ? "fwdbwd/" : "fwd/";
+    dd::bench::add("conv2d/" + mode + tag,
+                   [s, backward](benchmark::State& st) { run(st, s, backward); });
+    dd::Conv2dShape h = s;
+    h.precision = dd::ConvPrecision::bf16;
+    dd::bench::add("conv2d_bf16/" + mode + tag,
+                   [h, backward](benchmark::State& st) { run(st, h, backward); });
+  }
+}
+
 void register_all() {
   const int64_t sizes[][2] = {{128, 416}, {192, 640}};
   for (const auto& hw : sizes) {
@@ -73,15 +86,7 @@ void register_all() {
                                 std::to_string(s.H) + "_W" + std::to_string(s.W) + "_O" +
                                 std::to_string(s.Cout) + "_k" + std::to_string(s.kH) + "_s" +
                                 std::to_string(s.stride);
-        for (bool backward : {false, true}) {
-          const std::string mode = backward ? "fwdbwd/" : "fwd/";
-          dd::bench::add("conv2d/" + mode + tag,
-                         [s, backward](benchmark::State& st) { run(st, s, backward); });
-          dd::Conv2dShape h = s;
-          h.precision = dd::ConvPrecision::bf16;
-          dd::bench::add("conv2d_bf16/" + mode + tag,
-                         [h, backward](benchmark::State& st) { run(st, h, backward); });
-        }
+        add_both_precisions(s, tag);
       }
     }
   }
@@ -103,15 +108,7 @@ void register_all() {
       const std::string tag = "N4_C" + std::to_string(d.c) + "_H" + std::to_string(d.h) + "_W" +
                               std::to_string(d.w) + "_O" + std::to_string(d.o) + "_k3_s1" +
                               (d.pad == 0 ? "_p0" : "");
-      for (bool backward : {false, true}) {
-        const std::string mode = backward ? "fwdbwd/" : "fwd/";
-        dd::bench::add("conv2d/" + mode + tag,
-                       [s, backward](benchmark::State& st) { run(st, s, backward); });
-        dd::Conv2dShape h = s;
-        h.precision = dd::ConvPrecision::bf16;
-        dd::bench::add("conv2d_bf16/" + mode + tag,
-                       [h, backward](benchmark::State& st) { run(st, h, backward); });
-      }
+      add_both_precisions(s, tag);
     }
   }
   // The disparity head at full resolution: Monodepth2's decoder pads by reflection itself, then a

@@ -1,7 +1,8 @@
 // 2-d convolution: im2col tiles + AVX-512 GEMM micro-kernels. See conv.h for the method.
 //
-// Reading order: the micro-kernel (the only place flops happen) and the panel runner that covers
-// a block of C with it; the im2col / col2im helpers; then the three drivers.
+// Reading order: the micro-kernel (the only place flops happen; panel_runner.h covers a panel of
+// C with it, gemm_bf16.* holds the bfloat16 one); the im2col / col2im helpers; then the three
+// drivers.
 //
 // Vocabulary: every GEMM here is C [M, width] (+)= A [M, R] * B [R, width], R the reduction.
 //   A is read in place (never packed) and broadcast one scalar at a time: W, W^T, dy or a tile of
@@ -21,6 +22,7 @@
 #include "core/kernels/conv_few_outputs.h"
 #include "core/kernels/gemm_bf16.h"
 #include "core/kernels/lanes.h"
+#include "core/kernels/panel_runner.h"
 #include "core/storage.h"
 
 namespace dd {
@@ -93,79 +95,23 @@ __attribute__((noinline)) void micro_kernel(int64_t R, const float* a, int64_t l
       for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_fmadd_ps(ai, bv[v], acc[i][v]);
     }
   }
-#pragma GCC unroll 16
-  for (int i = 0; i < MR; ++i) {
-    const __m512 bi = bias ? _mm512_set1_ps(bias[i]) : _mm512_setzero_ps();
-#pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v) {
-      float* p = c + i * ldc + 16 * v;
-      __m512 x = _mm512_add_ps(acc[i][v], bi);
-      if (v < NV - 1) {
-        if (accumulate) x = _mm512_add_ps(x, _mm512_loadu_ps(p));
-        _mm512_storeu_ps(p, x);
-      } else {
-        if (accumulate) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(mask, p));
-        _mm512_mask_storeu_ps(p, mask, x);
-      }
-    }
-  }
+  panel_runner::store_block<MR, NV>(acc, c, ldc, mask, accumulate, bias);
 }
 
-// Most rows per micro-kernel for NV vectors: the accumulators must leave registers for B.
-template <int NV>
-constexpr int max_rows() {
-  return NV == 4 ? 6 : NV == 3 ? 8 : 12;
-}
-
-// The micro-kernel for exactly m <= Rows rows.
-template <int NV, bool AT, int Rows>
-void rows_kernel(int64_t m, int64_t R, const float* a, int64_t lda, const float* b, float* c,
-                 int64_t ldc, __mmask16 mask, bool accumulate, const float* bias) {
-  if constexpr (Rows >= 1) {
-    if (m == Rows) {
-      micro_kernel<Rows, NV, AT>(R, a, lda, b, c, ldc, mask, accumulate, bias);
-    } else {
-      rows_kernel<NV, AT, Rows - 1>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);
-    }
+// The micro-kernel as panel_runner.h calls it.
+struct Fp32Kernel {
+  template <int MR, int NV, bool AT>
+  static void run(int64_t R, const float* a, int64_t lda, const float* b, float* c, int64_t ldc,
+                  __mmask16 mask, bool accumulate, const float* bias) {
+    micro_kernel<MR, NV, AT>(R, a, lda, b, c, ldc, mask, accumulate, bias);
   }
-}
-
-// All m rows of one panel, in blocks of nearly equal size (64 rows: 9 x 6 + 2 x 5, not
-// 10 x 6 + 4) so that no block is a thin, slow remainder.
-template <int NV, bool AT>
-void panel_rows(int64_t m, int64_t R, const float* a, int64_t lda, const float* b, float* c,
-                int64_t ldc, __mmask16 mask, bool accumulate, const float* bias) {
-  constexpr int MR = max_rows<NV>();
-  const int64_t blocks = ceil_div(m, MR), base = m / blocks, extra = m % blocks;
-  for (int64_t blk = 0, i = 0; blk < blocks; ++blk) {
-    const int64_t rows = base + (blk < extra ? 1 : 0);
-    rows_kernel<NV, AT, MR>(rows, R, AT ? a + i : a + i * lda, lda, b, c + i * ldc, ldc, mask,
-                            accumulate, bias ? bias + i : nullptr);
-    i += rows;
-  }
-}
+};
 
 // C [m, width] (+)= A [m, R] * Bpanel [R, width], width in 1..64: one packed panel, all rows.
 template <bool AT>
 void gemm_panel(int64_t m, int64_t width, int64_t R, const float* a, int64_t lda, const float* b,
                 float* c, int64_t ldc, bool accumulate, const float* bias) {
-  if (m <= 0 || width <= 0) return;
-  const int nv = static_cast<int>(ceil_div(width, 16));
-  const __mmask16 mask = lanes(width - 16 * (nv - 1));
-  switch (nv) {
-    case 4:
-      panel_rows<4, AT>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);
-      break;
-    case 3:
-      panel_rows<3, AT>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);
-      break;
-    case 2:
-      panel_rows<2, AT>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);
-      break;
-    default:
-      panel_rows<1, AT>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);
-      break;
-  }
+  panel_runner::run<Fp32Kernel, AT>(m, width, R, a, lda, b, c, ldc, accumulate, bias);
 }
 
 // ---------------------------------------------------------------------------------------------

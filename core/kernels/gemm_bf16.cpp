@@ -8,6 +8,7 @@
 
 #include "core/error.h"
 #include "core/kernels/lanes.h"
+#include "core/kernels/panel_runner.h"
 
 namespace dd {
 namespace bf16 {
@@ -97,78 +98,27 @@ __attribute__((noinline)) void micro_kernel(int64_t R2, const uint32_t* a, int64
                                      reinterpret_cast<__m512bh>(bv[v]));
     }
   }
-#pragma GCC unroll 16
-  for (int i = 0; i < MR; ++i) {
-    const __m512 bi = bias ? _mm512_set1_ps(bias[i]) : _mm512_setzero_ps();
-#pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v) {
-      float* p = c + i * ldc + 16 * v;
-      const __mmask16 m = v < NV - 1 ? __mmask16(0xFFFF) : mask;
-      __m512 x = _mm512_add_ps(acc[i][v], bi);
-      if (accumulate) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, p));
-      _mm512_mask_storeu_ps(p, m, x);
-    }
-  }
+  panel_runner::store_block<MR, NV>(acc, c, ldc, mask, accumulate, bias);
 }
 
-template <int NV>
-constexpr int max_rows() {
-  return NV == 4 ? 6 : NV == 3 ? 8 : 12;
-}
-
-template <int NV, bool AT, int Rows>
-void rows_kernel(int64_t m, int64_t R2, const uint32_t* a, int64_t lda, const uint32_t* b, float* c,
-                 int64_t ldc, __mmask16 mask, bool accumulate, const float* bias) {
-  if constexpr (Rows >= 1) {
-    if (m == Rows) {
-      micro_kernel<Rows, NV, AT>(R2, a, lda, b, c, ldc, mask, accumulate, bias);
-    } else {
-      rows_kernel<NV, AT, Rows - 1>(m, R2, a, lda, b, c, ldc, mask, accumulate, bias);
-    }
+// The micro-kernel as panel_runner.h calls it.
+struct Bf16Kernel {
+  template <int MR, int NV, bool AT>
+  static void run(int64_t R2, const uint32_t* a, int64_t lda, const uint32_t* b, float* c,
+                  int64_t ldc, __mmask16 mask, bool accumulate, const float* bias) {
+    micro_kernel<MR, NV, AT>(R2, a, lda, b, c, ldc, mask, accumulate, bias);
   }
-}
-
-// All m rows in blocks of nearly equal size, as conv.cpp's panel_rows.
-template <int NV, bool AT>
-void panel_rows(int64_t m, int64_t R2, const uint32_t* a, int64_t lda, const uint32_t* b, float* c,
-                int64_t ldc, __mmask16 mask, bool accumulate, const float* bias) {
-  constexpr int MR = max_rows<NV>();
-  const int64_t blocks = ceil_div(m, MR), base = m / blocks, extra = m % blocks;
-  for (int64_t blk = 0, i = 0; blk < blocks; ++blk) {
-    const int64_t rows = base + (blk < extra ? 1 : 0);
-    rows_kernel<NV, AT, MR>(rows, R2, AT ? a + i : a + i * lda, lda, b, c + i * ldc, ldc, mask,
-                            accumulate, bias ? bias + i : nullptr);
-    i += rows;
-  }
-}
-
-template <bool AT>
-void panel(int64_t m, int64_t width, int64_t R2, const uint32_t* a, int64_t lda, const uint32_t* b,
-           float* c, int64_t ldc, bool accumulate, const float* bias) {
-  const int nv = static_cast<int>(ceil_div(width, 16));
-  const __mmask16 mask = lanes(width - 16 * (nv - 1));
-  switch (nv) {
-    case 4:
-      return panel_rows<4, AT>(m, R2, a, lda, b, c, ldc, mask, accumulate, bias);
-    case 3:
-      return panel_rows<3, AT>(m, R2, a, lda, b, c, ldc, mask, accumulate, bias);
-    case 2:
-      return panel_rows<2, AT>(m, R2, a, lda, b, c, ldc, mask, accumulate, bias);
-    default:
-      return panel_rows<1, AT>(m, R2, a, lda, b, c, ldc, mask, accumulate, bias);
-  }
-}
+};
 
 }  // namespace
 
 void gemm_panel(bool a_transposed, int64_t m, int64_t width, int64_t R2, const uint32_t* a,
                 int64_t lda, const uint32_t* b, float* c, int64_t ldc, bool accumulate,
                 const float* bias) {
-  if (m <= 0 || width <= 0) return;
   if (a_transposed) {
-    panel<true>(m, width, R2, a, lda, b, c, ldc, accumulate, bias);
+    panel_runner::run<Bf16Kernel, true>(m, width, R2, a, lda, b, c, ldc, accumulate, bias);
   } else {
-    panel<false>(m, width, R2, a, lda, b, c, ldc, accumulate, bias);
+    panel_runner::run<Bf16Kernel, false>(m, width, R2, a, lda, b, c, ldc, accumulate, bias);
   }
 }
 
