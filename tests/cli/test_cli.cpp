@@ -312,8 +312,9 @@ TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel pe
 // bf16 applies to the layers where it pays (conv2d_bf16_pays): with encoder width 32 at 64x64 the
 // first stage's 3x3 convolutions (32 channels over 16x16 = 256 columns) are such layers, so the
 // depth must change, but only as far as 8-bit products move it: the point clouds' depths (float
-// in the PLY; the 16-bit PNG's steps would hide it) differ at almost every pixel by about 3e-5 of
-// the depth on average for this barely trained net; 1e-3 leaves margin.
+// in the PLY; the 16-bit PNG's steps would hide it) differ at almost every pixel, by 3e-5 of the
+// depth on average for this barely trained net when the test was written (`-s` shows the value);
+// 1e-3 leaves margin.
 TEST_CASE("ddepth infer --conv-precision bf16 gives nearly float32's depth", "[cli]") {
   TinyRun t;
   REQUIRE(t.train("run", "--set encoder_width=32").status == 0);
