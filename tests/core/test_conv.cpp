@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <sstream>
 #include <vector>
@@ -289,6 +290,43 @@ TEST_CASE("bf16 rounding is to nearest with ties to even", "[conv]") {
   CHECK(bf16::round(0.1f) == 0.10009765625f);  // 0x3DCD: the nearest bfloat16 of 0.1
   CHECK(std::isnan(bf16::round(std::nanf(""))));
   CHECK(bf16::round(1e-40f) == 0.f);  // denormals flush to zero, as the hardware conversion does
+}
+
+// The packers against bf16::round, element by element: the hardware conversion must round as the
+// scalar function does (ties to even, the values below included), each pair must hold index 2q
+// in its low half and 2q + 1 in its high half, and an odd count must be padded with +0.
+TEST_CASE("bf16 pair packing rounds as bf16::round and lays pairs out as gemm_bf16.h says",
+          "[conv]") {
+  REQUIRE(bf16::available());
+  std::mt19937 rng(5);
+  const int64_t rows = 3, R = 37;  // odd, and more than one 32-wide step of the row packer
+  std::vector<float> src = rand_vec(rows * R, rng);
+  src[0] = 1.f + std::ldexp(1.f, -8);      // a tie, to the even 1
+  src[1] = 1.f + 3 * std::ldexp(1.f, -8);  // a tie, to the even 1 + 2^-6
+  src[2] = -0.f;
+  auto bits = [](float v) {
+    uint32_t b;
+    std::memcpy(&b, &v, sizeof b);
+    return b >> 16;  // the bfloat16 of a float that bfloat16 represents
+  };
+  // Along rows: src [rows, R] -> [rows, 19] pairs.
+  std::vector<uint32_t> along(rows * 19, 0xDEADBEEF);
+  bf16::pack_pairs_along_rows(src.data(), rows, R, R, along.data(), 19);
+  for (int64_t i = 0; i < rows; ++i)
+    for (int64_t r = 0; r < R + 1; ++r) {
+      INFO("row " << i << ", element " << r);
+      const uint32_t pair = along[i * 19 + r / 2], half = r % 2 ? pair >> 16 : pair & 0xFFFF;
+      CHECK(half == (r < R ? bits(bf16::round(src[i * R + r])) : 0u));
+    }
+  // Across rows: the same numbers read as src [R, rows] -> [19, rows] pairs.
+  std::vector<uint32_t> across(19 * rows, 0xDEADBEEF);
+  bf16::pack_pairs_across_rows(src.data(), R, rows, rows, across.data(), rows);
+  for (int64_t r = 0; r < R + 1; ++r)
+    for (int64_t j = 0; j < rows; ++j) {
+      INFO("reduction index " << r << ", column " << j);
+      const uint32_t pair = across[r / 2 * rows + j], half = r % 2 ? pair >> 16 : pair & 0xFFFF;
+      CHECK(half == (r < R ? bits(bf16::round(src[r * rows + j])) : 0u));
+    }
 }
 
 TEST_CASE("conv2d kernels: an empty batch gives an empty output and zero weight gradients",
