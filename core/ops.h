@@ -119,13 +119,12 @@ Tensor masked_select(const Tensor& a, const Tensor& mask);
 Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(), int stride = 1,
               int padding = 0, int dilation = 1);
 
-// The process-wide precision of conv2d's products, fp32 unless set. Setting bf16 on a build or
-// CPU without AVX512-BF16 throws, naming what is missing.
-void set_conv_precision(ConvPrecision precision);
+// The process-wide precision of conv2d's products: fp32 unless a ConvPrecisionGuard is alive.
 ConvPrecision conv_precision();
-// Throws as set_conv_precision would, without setting anything.
+// Throws for bf16 on a build or CPU without AVX512-BF16, naming what is missing.
 void require_conv_precision(ConvPrecision precision);
-// Sets the precision for its scope and restores the previous one on leaving it.
+// Sets the precision for its scope (after require_conv_precision) and restores the previous one
+// on leaving it.
 class ConvPrecisionGuard {
  public:
   explicit ConvPrecisionGuard(ConvPrecision precision);

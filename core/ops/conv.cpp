@@ -56,13 +56,9 @@ void require_conv_precision(ConvPrecision precision) {
       "; use fp32");
 }
 
-void set_conv_precision(ConvPrecision precision) {
+ConvPrecisionGuard::ConvPrecisionGuard(ConvPrecision precision) : previous_(g_precision) {
   require_conv_precision(precision);
   g_precision = precision;
-}
-
-ConvPrecisionGuard::ConvPrecisionGuard(ConvPrecision precision) : previous_(g_precision) {
-  set_conv_precision(precision);
 }
 
 ConvPrecisionGuard::~ConvPrecisionGuard() {
