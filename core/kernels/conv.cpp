@@ -1,4 +1,5 @@
-// 2-d convolution: im2col tiles + AVX-512 GEMM micro-kernels. See conv.h for the method.
+// 2-d convolution: im2col tiles + GEMM micro-kernels (AVX-512, or portable vectors on other
+// CPUs: simd.h). See conv.h for the method.
 //
 // Reading order: the micro-kernel (the only place flops happen; panel_runner.h covers a panel of
 // C with it, gemm_bf16.* holds the bfloat16 one); the im2col / col2im helpers; then the three
@@ -13,16 +14,16 @@
 // scalars of A, so B is the side whose layout matters; A streams from each row in order.
 #include "core/kernels/conv.h"
 
-#include <immintrin.h>
 #include <omp.h>
 
 #include <algorithm>
+#include <cstring>
 
 #include "core/error.h"
 #include "core/kernels/conv_few_outputs.h"
 #include "core/kernels/gemm_bf16.h"
-#include "core/kernels/lanes.h"
 #include "core/kernels/panel_runner.h"
+#include "core/kernels/simd.h"
 #include "core/storage.h"
 
 namespace dd {
@@ -51,15 +52,15 @@ void split(int64_t n, int t, int T, int64_t align, int64_t& lo, int64_t& hi) {
 
 void copy_floats(float* dst, const float* src, int64_t n) {
   int64_t j = 0;
-  for (; j + 16 <= n; j += 16) _mm512_storeu_ps(dst + j, _mm512_loadu_ps(src + j));
+  for (; j + 16 <= n; j += 16) simd::store(dst + j, simd::load(src + j));
   if (j < n)
-    _mm512_mask_storeu_ps(dst + j, lanes(n - j), _mm512_maskz_loadu_ps(lanes(n - j), src + j));
+    simd::store_masked(dst + j, simd::lanes(n - j), simd::load_masked(simd::lanes(n - j), src + j));
 }
 
 void zero_floats(float* dst, int64_t n) {
   int64_t j = 0;
-  for (; j + 16 <= n; j += 16) _mm512_storeu_ps(dst + j, _mm512_setzero_ps());
-  if (j < n) _mm512_mask_storeu_ps(dst + j, lanes(n - j), _mm512_setzero_ps());
+  for (; j + 16 <= n; j += 16) simd::store(dst + j, simd::zero());
+  if (j < n) simd::store_masked(dst + j, simd::lanes(n - j), simd::zero());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -67,42 +68,98 @@ void zero_floats(float* dst, int64_t n) {
 //   A (i, r) at a[i*lda + r] (AT = false, A row-major) or a[r*lda + i] (AT = true, A^T stored).
 //   B row r at b + r*kPanel (a packed panel; lanes past the valid width must be finite).
 //   C row-major with ldc; the last of the NV vectors stores only the lanes in `mask`.
+#if DD_SIMD_AVX512
 // The MR x NV accumulators (24 of the 32 zmm registers for 6 x 4) stay in registers for the whole
 // reduction: per step NV vector loads and MR broadcasts feed MR*NV FMAs, which keeps both FMA
 // ports busy (230 GFLOP/s on one core, its peak, for every MR >= 3 with NV = 4).
 template <int MR, int NV, bool AT>
 __attribute__((noinline)) void micro_kernel(int64_t R, const float* a, int64_t lda, const float* b,
-                                            float* c, int64_t ldc, __mmask16 mask, bool accumulate,
-                                            const float* bias) {
-  __m512 acc[MR][NV];
+                                            float* c, int64_t ldc, simd::mask16 mask,
+                                            bool accumulate, const float* bias) {
+  simd::f32x16 acc[MR][NV];
 #pragma GCC unroll 16
   for (int i = 0; i < MR; ++i)
 #pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_setzero_ps();
+    for (int v = 0; v < NV; ++v) acc[i][v] = simd::zero();
   for (int64_t r = 0; r < R; ++r) {
-    __m512 bv[NV];
+    simd::f32x16 bv[NV];
 #pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) {
-      bv[v] = _mm512_loadu_ps(b + r * kPanel + 16 * v);
+      bv[v] = simd::load(b + r * kPanel + 16 * v);
       // Keep B in a register: folded into the FMAs as memory operands (GCC does that for small
       // MR) it would be loaded MR times per step and the kernel would become load-bound.
       asm("" : "+v"(bv[v]));
     }
 #pragma GCC unroll 16
     for (int i = 0; i < MR; ++i) {
-      const __m512 ai = _mm512_set1_ps(AT ? a[r * lda + i] : a[i * lda + r]);
+      const simd::f32x16 ai = simd::set1(AT ? a[r * lda + i] : a[i * lda + r]);
 #pragma GCC unroll 4
-      for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_fmadd_ps(ai, bv[v], acc[i][v]);
+      for (int v = 0; v < NV; ++v) acc[i][v] = simd::fmadd(ai, bv[v], acc[i][v]);
     }
   }
   panel_runner::store_block<MR, NV>(acc, c, ldc, mask, accumulate, bias);
 }
+#else
+// Without AVX-512 there are no 32 registers of 16 floats to hold a 6 x 64 block of C, so a call
+// covers its MR x 16*NV block in chunks of at most 32 columns (4 vectors of 8 floats), with at
+// most 3 rows (panel_runner.h): 12 accumulators, what the 16 registers of AVX2 hold beside a
+// broadcast and a B vector. The block is summed in a local buffer, then stored as store_block
+// does (acc, + bias, + old C), the last vector only in the lanes of `mask`.
+
+// out [MR, kPanel] columns [0, 8*NC) = A [MR, R] * B[R, 0 .. 8*NC), B rows kPanel apart.
+template <int MR, int NC, bool AT>
+__attribute__((always_inline)) inline void micro_chunk(int64_t R, const float* a, int64_t lda,
+                                                       const float* b, float* out) {
+  simd::f32x8 acc[MR][NC];
+#pragma GCC unroll 4
+  for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 4
+    for (int v = 0; v < NC; ++v) acc[i][v] = simd::f32x8{};
+  for (int64_t r = 0; r < R; ++r) {
+    const float* br = b + r * kPanel;
+#pragma GCC unroll 4
+    for (int i = 0; i < MR; ++i) {
+      const simd::f32x8 ai = simd::f32x8{} + (AT ? a[r * lda + i] : a[i * lda + r]);
+#pragma GCC unroll 4
+      for (int v = 0; v < NC; ++v) {
+        simd::f32x8 bv;
+        std::memcpy(&bv, br + 8 * v, sizeof bv);
+        acc[i][v] = simd::fmadd8(ai, bv, acc[i][v]);
+      }
+    }
+  }
+  for (int i = 0; i < MR; ++i)
+    for (int v = 0; v < NC; ++v)
+      std::memcpy(out + i * kPanel + 8 * v, &acc[i][v], sizeof(simd::f32x8));
+}
+
+template <int MR, int NV, bool AT>
+__attribute__((noinline)) void micro_kernel(int64_t R, const float* a, int64_t lda, const float* b,
+                                            float* c, int64_t ldc, simd::mask16 mask,
+                                            bool accumulate, const float* bias) {
+  static_assert(MR <= 3, "the portable micro-kernel holds 3 rows (panel_runner::max_rows)");
+  alignas(64) float block[MR * kPanel];
+  constexpr int width = 16 * NV;  // columns computed; those past the mask are dropped below
+  micro_chunk<MR, (width >= 32 ? 4 : 2), AT>(R, a, lda, b, block);
+  if constexpr (width > 32) micro_chunk<MR, (width - 32) / 8, AT>(R, a, lda, b + 32, block + 32);
+  const int valid = 16 * (NV - 1) + __builtin_popcount(mask);
+  for (int i = 0; i < MR; ++i) {
+    const float bi = bias ? bias[i] : 0.f;
+    float* ci = c + i * ldc;
+    for (int j = 0; j < valid; ++j) {
+      float x = block[i * kPanel + j] + bi;
+      if (accumulate) x += ci[j];
+      ci[j] = x;
+    }
+  }
+}
+#endif
 
 // The micro-kernel as panel_runner.h calls it.
 struct Fp32Kernel {
   template <int MR, int NV, bool AT>
   static void run(int64_t R, const float* a, int64_t lda, const float* b, float* c, int64_t ldc,
-                  __mmask16 mask, bool accumulate, const float* bias) {
+                  simd::mask16 mask, bool accumulate, const float* bias) {
     micro_kernel<MR, NV, AT>(R, a, lda, b, c, ldc, mask, accumulate, bias);
   }
 };
@@ -176,19 +233,17 @@ void valid_span(int64_t iw0, int64_t s, int64_t len, int64_t W, int64_t& lo, int
 // 16 consecutive outputs of a run with stride S from src (input column of output 0 of the
 // chunk), reading only the lanes in `in` (masked loads never touch memory outside them).
 template <int S>
-__m512 load_strided(const float* src, __mmask16 in) {
+simd::f32x16 load_strided(const float* src, simd::mask16 in) {
   if constexpr (S == 1) {
-    return _mm512_maskz_loadu_ps(in, src);
+    return simd::load_masked(in, src);
   } else {
-    // Deinterleave: the even lanes of two vectors.
-    const __m512i even =
-        _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    // (An empty half is not loaded: masked loads under an empty mask are slow here.)
-    const __mmask16 m0 = static_cast<__mmask16>(_pdep_u32(in, 0x5555));
-    const __mmask16 m1 = static_cast<__mmask16>(_pdep_u32(in >> 8, 0x5555));
-    const __m512 v0 = m0 ? _mm512_maskz_loadu_ps(m0, src) : _mm512_setzero_ps();
-    const __m512 v1 = m1 ? _mm512_maskz_loadu_ps(m1, src + 16) : _mm512_setzero_ps();
-    return _mm512_permutex2var_ps(v0, even, v1);
+    // Deinterleave: the even lanes of two vectors. (An empty half is not loaded: masked loads under
+    // an empty mask are slow here.)
+    const simd::mask16 m0 = static_cast<simd::mask16>(simd::spread_to_even(in));
+    const simd::mask16 m1 = static_cast<simd::mask16>(simd::spread_to_even(in >> 8));
+    const simd::f32x16 v0 = m0 ? simd::load_masked(m0, src) : simd::zero();
+    const simd::f32x16 v1 = m1 ? simd::load_masked(m1, src + 16) : simd::zero();
+    return simd::even_lanes(v0, v1);
   }
 }
 
@@ -203,15 +258,15 @@ void gather_run(float* out, const float* src, int64_t s, int64_t lo, int64_t hi,
     if (lo == 0 && hi == len) {  // the usual case: whole vectors, a masked one at the end
       for (; j + 16 < len; j += 16) {
         if constexpr (S == 1) {
-          _mm512_storeu_ps(out + j, _mm512_loadu_ps(src + j));
+          simd::store(out + j, simd::load(src + j));
         } else {
-          _mm512_storeu_ps(out + j, load_strided<S>(src + S * j, 0xFFFF));
+          simd::store(out + j, load_strided<S>(src + S * j, 0xFFFF));
         }
       }
     }
     for (; j < len; j += 16) {
-      const __mmask16 in = lanes(hi - j) & ~lanes(lo - j);
-      _mm512_mask_storeu_ps(out + j, lanes(len - j), load_strided<S>(src + S * j, in));
+      const simd::mask16 in = simd::lanes(hi - j) & ~simd::lanes(lo - j);
+      simd::store_masked(out + j, simd::lanes(len - j), load_strided<S>(src + S * j, in));
     }
   }
 }
@@ -222,24 +277,21 @@ void scatter_add_run(float* dst, const float* in, int64_t s, int64_t lo, int64_t
   if constexpr (S == 1) {
     int64_t j = lo;
     for (; j + 16 <= hi; j += 16) {
-      _mm512_storeu_ps(dst + j, _mm512_add_ps(_mm512_loadu_ps(dst + j), _mm512_loadu_ps(in + j)));
+      simd::store(dst + j, simd::add(simd::load(dst + j), simd::load(in + j)));
     }
     if (j < hi) {
-      const __mmask16 m = lanes(hi - j);
-      _mm512_mask_storeu_ps(
-          dst + j, m,
-          _mm512_add_ps(_mm512_maskz_loadu_ps(m, dst + j), _mm512_maskz_loadu_ps(m, in + j)));
+      const simd::mask16 m = simd::lanes(hi - j);
+      simd::store_masked(dst + j, m,
+                         simd::add(simd::load_masked(m, dst + j), simd::load_masked(m, in + j)));
     }
   } else if constexpr (S == 2) {
     // Spread 8 inputs onto the even lanes of a vector and add it under the mask 0x5555.
-    const __m512i spread = _mm512_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7);
     for (int64_t j = lo; j < hi; j += 8) {
-      const __mmask16 m8 = lanes(std::min<int64_t>(hi - j, 8));
-      const __mmask16 m = static_cast<__mmask16>(_pdep_u32(m8, 0x5555));
-      const __m512 v =
-          _mm512_maskz_permutexvar_ps(0xFFFF, spread, _mm512_maskz_loadu_ps(m8, in + j));
+      const simd::mask16 m8 = simd::lanes(std::min<int64_t>(hi - j, 8));
+      const simd::mask16 m = static_cast<simd::mask16>(simd::spread_to_even(m8));
+      const simd::f32x16 v = simd::twice_low(simd::load_masked(m8, in + j));
       float* p = dst + 2 * j;
-      _mm512_mask_storeu_ps(p, m, _mm512_add_ps(_mm512_maskz_loadu_ps(m, p), v));
+      simd::store_masked(p, m, simd::add(simd::load_masked(m, p), v));
     }
   } else {
     for (int64_t j = lo; j < hi; ++j) dst[j * s] += in[j];
@@ -322,7 +374,7 @@ struct Tile {
   // offset in x of the input element of lane 0 for channel 0 and the tap (pad, pad);
   // maskX[tap][v] the lanes whose input pixel is inside the image for that tap.
   int64_t voff[kMaxVec], base0[kMaxVec], base1[kMaxVec];
-  __mmask16 mask0[kMaxTaps][kMaxVec], mask1[kMaxTaps][kMaxVec];
+  simd::mask16 mask0[kMaxTaps][kMaxVec], mask1[kMaxTaps][kMaxVec];
 };
 
 // Whether plan_tile makes a vector plan for this geometry (else runs).
@@ -342,8 +394,9 @@ void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstrid
   for (int v = 0; v < t.count; ++v) {
     const int64_t gc = g0 + 16 * v, n = gc / P, p = gc % P, oh = p / g.Wo, ow = p % g.Wo;
     const int64_t m = std::min<int64_t>(16, g.Wo - ow);  // lanes in the first output row
-    const __mmask16 valid = lanes(ng - 16 * v);
-    const __mmask16 seg0 = lanes(m) & valid, seg1 = static_cast<__mmask16>(~lanes(m) & valid);
+    const simd::mask16 valid = simd::lanes(ng - 16 * v);
+    const simd::mask16 seg0 = simd::lanes(m) & valid,
+                       seg1 = static_cast<simd::mask16>(~simd::lanes(m) & valid);
     int64_t n1 = n, oh1 = oh + 1;
     if (oh1 == g.Ho) oh1 = 0, ++n1;
     t.voff[v] = panels ? (16 * v / kPanel) * pstride + (16 * v) % kPanel : 16 * v;
@@ -351,15 +404,15 @@ void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstrid
     t.base1[v] = n1 * CHW + oh1 * s * g.W - m * s;  // lane m is column 0 of the next row
     for (int64_t kh = 0; kh < kH; ++kh) {
       const int64_t ih0 = oh * s + kh * g.d - g.pad, ih1 = oh1 * s + kh * g.d - g.pad;
-      const __mmask16 row0 = ih0 >= 0 && ih0 < g.H ? seg0 : 0;
-      const __mmask16 row1 = ih1 >= 0 && ih1 < g.H ? seg1 : 0;
+      const simd::mask16 row0 = ih0 >= 0 && ih0 < g.H ? seg0 : 0;
+      const simd::mask16 row1 = ih1 >= 0 && ih1 < g.H ? seg1 : 0;
       for (int64_t kw = 0; kw < g.kW; ++kw) {
         const int64_t dw = kw * g.d - g.pad;
         int64_t lo, hi, lo1, hi1;
         valid_span(ow * s + dw, s, m, g.W, lo, hi);
         valid_span(dw, s, 16 - m, g.W, lo1, hi1);
-        const __mmask16 col0 = lanes(hi) & ~lanes(lo);
-        const __mmask16 col1 = m < 16 ? lanes(m + hi1) & ~lanes(m + lo1) : 0;
+        const simd::mask16 col0 = simd::lanes(hi) & ~simd::lanes(lo);
+        const simd::mask16 col1 = m < 16 ? simd::lanes(m + hi1) & ~simd::lanes(m + lo1) : 0;
         t.mask0[kh * g.kW + kw][v] = row0 & col0;
         t.mask1[kh * g.kW + kw][v] = row1 & col1;
       }
@@ -369,23 +422,20 @@ void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstrid
 
 // dx[j*S] += in[j] for the lanes j of m; p is the element of lane 0.
 template <int S>
-void add_strided(float* p, __mmask16 m, __m512 in) {
+void add_strided(float* p, simd::mask16 m, simd::f32x16 in) {
   if constexpr (S == 1) {
-    _mm512_mask_storeu_ps(p, m, _mm512_add_ps(_mm512_maskz_loadu_ps(m, p), in));
+    simd::store_masked(p, m, simd::add(simd::load_masked(m, p), in));
   } else {
     // Lanes 0-7 go to the even elements of p[0, 16), lanes 8-15 to those of p[16, 32).
-    const __m512i lo = _mm512_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7);
-    const __m512i hi =
-        _mm512_setr_epi32(8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15);
-    const __mmask16 m0 = static_cast<__mmask16>(_pdep_u32(m, 0x5555));
-    const __mmask16 m1 = static_cast<__mmask16>(_pdep_u32(m >> 8, 0x5555));
+    const simd::mask16 m0 = static_cast<simd::mask16>(simd::spread_to_even(m));
+    const simd::mask16 m1 = static_cast<simd::mask16>(simd::spread_to_even(m >> 8));
     if (m0) {
-      const __m512 v = _mm512_maskz_permutexvar_ps(0xFFFF, lo, in);
-      _mm512_mask_storeu_ps(p, m0, _mm512_add_ps(_mm512_maskz_loadu_ps(m0, p), v));
+      const simd::f32x16 v = simd::twice_low(in);
+      simd::store_masked(p, m0, simd::add(simd::load_masked(m0, p), v));
     }
     if (m1) {
-      const __m512 v = _mm512_maskz_permutexvar_ps(0xFFFF, hi, in);
-      _mm512_mask_storeu_ps(p + 16, m1, _mm512_add_ps(_mm512_maskz_loadu_ps(m1, p + 16), v));
+      const simd::f32x16 v = simd::twice_high(in);
+      simd::store_masked(p + 16, m1, simd::add(simd::load_masked(m1, p + 16), v));
     }
   }
 }
@@ -399,13 +449,13 @@ __attribute__((noinline)) void im2col_vec(const float* x, const Geo& g, const Ti
   int64_t c = k0 / g.kk, kh = (k0 % g.kk) / g.kW, kw = k0 % g.kW;
   for (int64_t k = k0; k < k1; ++k) {
     const float* xk = x + c * HW + (kh * g.d - g.pad) * g.W + kw * g.d - g.pad;
-    const __mmask16* m0 = t.mask0[kh * g.kW + kw];
-    const __mmask16* m1 = t.mask1[kh * g.kW + kw];
+    const simd::mask16* m0 = t.mask0[kh * g.kW + kw];
+    const simd::mask16* m1 = t.mask1[kh * g.kW + kw];
     float* row = dst + (k - k0) * ldr;
     for (int v = 0; v < t.count; ++v) {
-      __m512 val = m0[v] ? load_strided<S>(xk + t.base0[v], m0[v]) : _mm512_setzero_ps();
-      if (m1[v]) val = _mm512_mask_mov_ps(val, m1[v], load_strided<S>(xk + t.base1[v], m1[v]));
-      _mm512_storeu_ps(row + t.voff[v], val);
+      simd::f32x16 val = m0[v] ? load_strided<S>(xk + t.base0[v], m0[v]) : simd::zero();
+      if (m1[v]) val = simd::select(val, m1[v], load_strided<S>(xk + t.base1[v], m1[v]));
+      simd::store(row + t.voff[v], val);
     }
     if (++kw == g.kW) {
       kw = 0;
@@ -419,7 +469,7 @@ __attribute__((noinline)) void im2col_vec(const float* x, const Geo& g, const Ti
 // and tap masks, as im2col_vec's loop computes them; rows come from a RowCursor in order.
 struct PlanRow {
   const float* xk;
-  const __mmask16 *m0, *m1;
+  const simd::mask16 *m0, *m1;
 };
 
 class RowCursor {
@@ -445,9 +495,9 @@ class RowCursor {
 
 // The 16 lanes of vector v of a row (zeros where the plan's masks say padding).
 template <int S>
-__m512 row_lanes(const PlanRow& r, const Tile& t, int v) {
-  __m512 val = r.m0[v] ? load_strided<S>(r.xk + t.base0[v], r.m0[v]) : _mm512_setzero_ps();
-  if (r.m1[v]) val = _mm512_mask_mov_ps(val, r.m1[v], load_strided<S>(r.xk + t.base1[v], r.m1[v]));
+simd::f32x16 row_lanes(const PlanRow& r, const Tile& t, int v) {
+  simd::f32x16 val = r.m0[v] ? load_strided<S>(r.xk + t.base0[v], r.m0[v]) : simd::zero();
+  if (r.m1[v]) val = simd::select(val, r.m1[v], load_strided<S>(r.xk + t.base1[v], r.m1[v]));
   return val;
 }
 
@@ -465,7 +515,7 @@ __attribute__((noinline)) void im2col_vec_pairs(const float* x, const Geo& g, co
     const PlanRow odd = has_odd ? rows.next() : even;
     uint32_t* row = dst + (k - k0) / 2 * ldr;
     for (int v = 0; v < t.count; ++v) {
-      const __m512 hi = has_odd ? row_lanes<S>(odd, t, v) : _mm512_setzero_ps();
+      const simd::f32x16 hi = has_odd ? row_lanes<S>(odd, t, v) : simd::zero();
       _mm512_storeu_si512(row + t.voff[v], bf16::pairs_of(row_lanes<S>(even, t, v), hi));
     }
   }
@@ -484,11 +534,11 @@ __attribute__((noinline)) void im2col_vec_row_pairs(const float* x, const Geo& g
     const PlanRow r = rows.next();
     uint32_t* row = dst + (k - k0) * ldr;
     for (int v = 0; v < t.count; v += 2) {
-      const __m512 lo = row_lanes<S>(r, t, v);
-      const __m512 hi = v + 1 < t.count ? row_lanes<S>(r, t, v + 1) : _mm512_setzero_ps();
+      const simd::f32x16 lo = row_lanes<S>(r, t, v);
+      const simd::f32x16 hi = v + 1 < t.count ? row_lanes<S>(r, t, v + 1) : simd::zero();
       // Columns 16 v .. 16 v + 31 in order are already pairs 8 v .. 8 v + 15.
       const __m512i in_order = reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-      _mm512_mask_storeu_epi32(row + 8 * v, lanes(pairs - 8 * v), in_order);
+      _mm512_mask_storeu_epi32(row + 8 * v, simd::lanes(pairs - 8 * v), in_order);
     }
   }
 }
@@ -501,11 +551,11 @@ __attribute__((noinline)) void col2im_vec(float* dx, const Geo& g, const Tile& t
   int64_t c = k0 / g.kk, kh = (k0 % g.kk) / g.kW, kw = k0 % g.kW;
   for (int64_t k = k0; k < k1; ++k) {
     float* dxk = dx + c * HW + (kh * g.d - g.pad) * g.W + kw * g.d - g.pad;
-    const __mmask16* m0 = t.mask0[kh * g.kW + kw];
-    const __mmask16* m1 = t.mask1[kh * g.kW + kw];
+    const simd::mask16* m0 = t.mask0[kh * g.kW + kw];
+    const simd::mask16* m1 = t.mask1[kh * g.kW + kw];
     const float* row = src + (k - k0) * ldr;
     for (int v = 0; v < t.count; ++v) {
-      const __m512 in = _mm512_loadu_ps(row + t.voff[v]);
+      const simd::f32x16 in = simd::load(row + t.voff[v]);
       if (m0[v]) add_strided<S>(dxk + t.base0[v], m0[v], in);
       if (m1[v]) add_strided<S>(dxk + t.base1[v], m1[v], in);
     }
@@ -584,9 +634,10 @@ void col2im(float* dx, const Geo& g, const Tile& t, int64_t k0, int64_t k1, cons
 
 // dst [16, ldd] = the transpose of src [16, lds]: the classic rounds of 32-bit, 64-bit and
 // 128-bit lane shuffles. (The maskz forms only avoid GCC 12's false "uninitialised" warning.)
+#if DD_SIMD_AVX512
 void transpose16(const float* src, int64_t lds, float* dst, int64_t ldd) {
-  __m512 r[16], t[16];
-  for (int i = 0; i < 16; ++i) r[i] = _mm512_loadu_ps(src + i * lds);
+  simd::f32x16 r[16], t[16];
+  for (int i = 0; i < 16; ++i) r[i] = simd::load(src + i * lds);
   for (int i = 0; i < 8; ++i) {
     t[2 * i] = _mm512_maskz_unpacklo_ps(0xFFFF, r[2 * i], r[2 * i + 1]);
     t[2 * i + 1] = _mm512_maskz_unpackhi_ps(0xFFFF, r[2 * i], r[2 * i + 1]);
@@ -609,8 +660,14 @@ void transpose16(const float* src, int64_t lds, float* dst, int64_t ldd) {
     r[i] = _mm512_maskz_shuffle_f32x4(0xFFFF, t[i], t[8 + i], 0x88);
     r[8 + i] = _mm512_maskz_shuffle_f32x4(0xFFFF, t[i], t[8 + i], 0xdd);
   }
-  for (int i = 0; i < 16; ++i) _mm512_storeu_ps(dst + i * ldd, r[i]);
+  for (int i = 0; i < 16; ++i) simd::store(dst + i * ldd, r[i]);
 }
+#else
+void transpose16(const float* src, int64_t lds, float* dst, int64_t ldd) {
+  for (int i = 0; i < 16; ++i)
+    for (int j = 0; j < 16; ++j) dst[j * ldd + i] = src[i * lds + j];
+}
+#endif
 
 // Packs the transpose of src [rows, lds] (rows and columns multiples of 16) into panels of 64
 // rows of src: element (i, q) to dst[(i / 64) * pstride + q * 64 + i % 64].
@@ -1110,12 +1167,12 @@ void conv2d_backward_bias(const float* dy, float* db, const Conv2dShape& s) {
     double sum = 0.0;
     for (int64_t n = 0; n < N; ++n) {
       const float* r = dy + (n * Cout + o) * P;
-      __m512 acc = _mm512_setzero_ps();
+      simd::f32x16 acc = simd::zero();
       int64_t p = 0;
-      for (; p + 16 <= P; p += 16) acc = _mm512_add_ps(acc, _mm512_loadu_ps(r + p));
-      acc = _mm512_add_ps(acc, _mm512_maskz_loadu_ps(lanes(P - p), r + p));
+      for (; p + 16 <= P; p += 16) acc = simd::add(acc, simd::load(r + p));
+      acc = simd::add(acc, simd::load_masked(simd::lanes(P - p), r + p));
       alignas(64) float lane[16];
-      _mm512_store_ps(lane, acc);
+      simd::store(lane, acc);
       for (float v : lane) sum += v;
     }
     db[o] = static_cast<float>(sum);

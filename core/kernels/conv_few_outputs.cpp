@@ -1,11 +1,9 @@
 // Direct convolution for very few output channels. See conv_few_outputs.h for why and how.
 #include "core/kernels/conv_few_outputs.h"
 
-#include <immintrin.h>
-
 #include <cstring>
 
-#include "core/kernels/lanes.h"
+#include "core/kernels/simd.h"
 
 namespace dd {
 
@@ -80,23 +78,23 @@ void conv2d_few_outputs_backward_weight(const float* dy, const float* x, float* 
   const int64_t Ho = s.Ho(), Wo = s.Wo(), kk = kH * kW;
 #pragma omp parallel for schedule(static) if (N * Ho * Wo * Cin >= 16384)
   for (int64_t c = 0; c < Cin; ++c) {
-    __m512 acc[kFewOutputsMaxCout * kFewOutputsMaxTaps];
-    for (int64_t a = 0; a < Cout * kk; ++a) acc[a] = _mm512_setzero_ps();
+    simd::f32x16 acc[kFewOutputsMaxCout * kFewOutputsMaxTaps];
+    for (int64_t a = 0; a < Cout * kk; ++a) acc[a] = simd::zero();
     for (int64_t n = 0; n < N; ++n) {
       for (int64_t oh = 0; oh < Ho; ++oh) {
         const float* xr = x + ((n * Cin + c) * H + oh) * W;  // rows oh .. oh + kH - 1
         for (int64_t o = 0; o < Cout; ++o) {
           const float* dyr = dy + ((n * Cout + o) * Ho + oh) * Wo;
-          __m512* acc_o = acc + o * kk;
+          simd::f32x16* acc_o = acc + o * kk;
           for (int64_t ow = 0; ow < Wo; ow += 16) {
             // Masked loads read no element past the row: ow + kw + lane < Wo + kW - 1 = W.
-            const __mmask16 m = lanes(Wo - ow);
-            const __m512 g = _mm512_maskz_loadu_ps(m, dyr + ow);
+            const simd::mask16 m = simd::lanes(Wo - ow);
+            const simd::f32x16 g = simd::load_masked(m, dyr + ow);
             for (int64_t kh = 0; kh < kH; ++kh) {
               const float* xs = xr + kh * W + ow;
               for (int64_t kw = 0; kw < kW; ++kw) {
-                __m512& a = acc_o[kh * kW + kw];
-                a = _mm512_fmadd_ps(g, _mm512_maskz_loadu_ps(m, xs + kw), a);
+                simd::f32x16& a = acc_o[kh * kW + kw];
+                a = simd::fmadd(g, simd::load_masked(m, xs + kw), a);
               }
             }
           }
@@ -108,7 +106,7 @@ void conv2d_few_outputs_backward_weight(const float* dy, const float* x, float* 
     alignas(64) float lane[16];
     for (int64_t o = 0; o < Cout; ++o) {
       for (int64_t t = 0; t < kk; ++t) {
-        _mm512_store_ps(lane, acc[o * kk + t]);
+        simd::store(lane, acc[o * kk + t]);
         float sum = 0.f;
         for (float v : lane) sum += v;
         dw[(o * Cin + c) * kk + t] = sum;

@@ -1,14 +1,12 @@
 // bfloat16 pair packing and the VDPBF16PS micro-kernel. See gemm_bf16.h for the layout.
 #include "core/kernels/gemm_bf16.h"
 
-#include <immintrin.h>
-
 #include <cmath>
 #include <cstring>
 
 #include "core/error.h"
-#include "core/kernels/lanes.h"
 #include "core/kernels/panel_runner.h"
+#include "core/kernels/simd.h"
 
 namespace dd {
 namespace bf16 {
@@ -45,11 +43,11 @@ void pack_pairs_along_rows(const float* src, int64_t rows, int64_t R, int64_t ld
     uint32_t* d = dst + i * ldd;
     for (int64_t r = 0; r < R; r += 32) {
       // Masked loads read zeros past R: an odd R's last pair gets its zero high half here.
-      const __m512 lo = _mm512_maskz_loadu_ps(lanes(R - r), s + r);
-      const __m512 hi = _mm512_maskz_loadu_ps(lanes(R - r - 16), s + r + 16);
+      const __m512 lo = _mm512_maskz_loadu_ps(simd::lanes(R - r), s + r);
+      const __m512 hi = _mm512_maskz_loadu_ps(simd::lanes(R - r - 16), s + r + 16);
       // In order: bfloat16 r .. r + 31 are already the pairs of r / 2 .. r / 2 + 15.
       const __m512i in_order = reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-      _mm512_mask_storeu_epi32(d + r / 2, lanes(ceil_div(R - r, 2)), in_order);
+      _mm512_mask_storeu_epi32(d + r / 2, simd::lanes(ceil_div(R - r, 2)), in_order);
     }
   }
 }
@@ -61,7 +59,7 @@ void pack_pairs_across_rows(const float* src, int64_t R, int64_t cols, int64_t l
     const float* odd = 2 * q + 1 < R ? even + lds : nullptr;
     uint32_t* d = dst + q * ldd;
     for (int64_t j = 0; j < cols; j += 16) {
-      const __mmask16 m = lanes(cols - j);
+      const __mmask16 m = simd::lanes(cols - j);
       const __m512 a = _mm512_maskz_loadu_ps(m, even + j);
       const __m512 b = odd ? _mm512_maskz_loadu_ps(m, odd + j) : _mm512_setzero_ps();
       _mm512_mask_storeu_epi32(d + j, m, pairs_of(a, b));

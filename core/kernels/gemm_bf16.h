@@ -14,9 +14,11 @@
 // Rounding is to nearest even, as the hardware's VCVTNE2PS2BF16 does.
 #pragma once
 
-#include <immintrin.h>
-
 #include <cstdint>
+
+#ifdef __AVX512BF16__
+#include <immintrin.h>
+#endif
 
 namespace dd {
 namespace bf16 {

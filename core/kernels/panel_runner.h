@@ -11,21 +11,20 @@
 //   starts at a + i instead of a + i*lda.
 #pragma once
 
-#include <immintrin.h>
-
 #include <cstdint>
 
-#include "core/kernels/lanes.h"
+#include "core/kernels/simd.h"
 
 namespace dd::panel_runner {
 
+#if DD_SIMD_AVX512
 // A micro-kernel's last act: C [MR, 16*NV] = acc (+ bias per row) (+ C's old value), the last
 // vector of each row only in the lanes of `mask`. Inlined into the kernel, whose accumulators
 // must stay in registers.
 template <int MR, int NV>
 __attribute__((always_inline)) inline void store_block(const __m512 (&acc)[MR][NV], float* c,
-                                                       int64_t ldc, __mmask16 mask, bool accumulate,
-                                                       const float* bias) {
+                                                       int64_t ldc, simd::mask16 mask,
+                                                       bool accumulate, const float* bias) {
 #pragma GCC unroll 16
   for (int i = 0; i < MR; ++i) {
     const __m512 bi = bias ? _mm512_set1_ps(bias[i]) : _mm512_setzero_ps();
@@ -43,17 +42,23 @@ __attribute__((always_inline)) inline void store_block(const __m512 (&acc)[MR][N
     }
   }
 }
+#endif
 
 // Most rows per micro-kernel for NV vectors: the MR x NV accumulators must leave registers for B.
+// Without AVX-512 the portable kernel (conv.cpp) works in 8-float chunks and holds 3 rows.
 template <int NV>
 constexpr int max_rows() {
+#if DD_SIMD_AVX512
   return NV == 4 ? 6 : NV == 3 ? 8 : 12;
+#else
+  return 3;
+#endif
 }
 
 // The kernel for exactly m <= Rows rows.
 template <class Kernel, int NV, bool AT, int Rows, class T>
 void rows(int64_t m, int64_t R, const T* a, int64_t lda, const T* b, float* c, int64_t ldc,
-          __mmask16 mask, bool accumulate, const float* bias) {
+          simd::mask16 mask, bool accumulate, const float* bias) {
   if constexpr (Rows >= 1) {
     if (m == Rows) {
       Kernel::template run<Rows, NV, AT>(R, a, lda, b, c, ldc, mask, accumulate, bias);
@@ -65,7 +70,7 @@ void rows(int64_t m, int64_t R, const T* a, int64_t lda, const T* b, float* c, i
 
 template <class Kernel, int NV, bool AT, class T>
 void blocks(int64_t m, int64_t R, const T* a, int64_t lda, const T* b, float* c, int64_t ldc,
-            __mmask16 mask, bool accumulate, const float* bias) {
+            simd::mask16 mask, bool accumulate, const float* bias) {
   constexpr int MR = max_rows<NV>();
   const int64_t count = (m + MR - 1) / MR, base = m / count, extra = m % count;
   for (int64_t blk = 0, i = 0; blk < count; ++blk) {
@@ -82,7 +87,7 @@ void run(int64_t m, int64_t width, int64_t R, const T* a, int64_t lda, const T* 
          int64_t ldc, bool accumulate, const float* bias) {
   if (m <= 0 || width <= 0) return;
   const int nv = static_cast<int>((width + 15) / 16);
-  const __mmask16 mask = lanes(width - 16 * (nv - 1));
+  const simd::mask16 mask = simd::lanes(width - 16 * (nv - 1));
   switch (nv) {
     case 4:
       return blocks<Kernel, 4, AT>(m, R, a, lda, b, c, ldc, mask, accumulate, bias);

@@ -48,12 +48,15 @@ std::atomic<ConvPrecision> g_precision{ConvPrecision::fp32};
 }  // namespace
 
 void require_conv_precision(ConvPrecision precision) {
-  DD_CHECK(
-      precision == ConvPrecision::fp32 || bf16::available(),
-      "conv precision bf16: needs a CPU with AVX512-BF16 and a build for it (-march=native "
-      "on such a CPU); this ",
-      __builtin_cpu_supports("avx512bf16") ? "build has no bf16 kernels" : "CPU has no AVX512-BF16",
-      "; use fp32");
+#if defined(__x86_64__) || defined(__i386__)
+  const bool cpu_has_it = __builtin_cpu_supports("avx512bf16");
+#else
+  const bool cpu_has_it = false;
+#endif
+  DD_CHECK(precision == ConvPrecision::fp32 || bf16::available(),
+           "conv precision bf16: needs a CPU with AVX512-BF16 and a build for it (-march=native "
+           "on such a CPU); this ",
+           cpu_has_it ? "build has no bf16 kernels" : "CPU has no AVX512-BF16", "; use fp32");
 }
 
 ConvPrecisionGuard::ConvPrecisionGuard(ConvPrecision precision) : previous_(g_precision) {

@@ -315,9 +315,20 @@ TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel pe
 // in the PLY; the 16-bit PNG's steps would hide it) differ at almost every pixel, by 3e-5 of the
 // depth on average for this barely trained net when the test was written (`-s` shows the value);
 // 1e-3 leaves margin.
+// A build without the bf16 kernels refuses the option with the reason (tests/bf16_build.h).
 TEST_CASE("ddepth infer --conv-precision bf16 gives nearly float32's depth", "[cli]") {
   TinyRun t;
   REQUIRE(t.train("run", "--set encoder_width=32").status == 0);
+#ifndef __AVX512BF16__
+  WARN("this build has no bf16 kernels: checking that bf16 is refused instead");
+  const Run refused = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb --max-frames 1 "
+      "--conv-precision bf16 --out bf16",
+      t.dir.path());
+  CHECK(refused.status != 0);
+  CHECK(says(refused, "conv precision bf16: needs a CPU with AVX512-BF16"));
+  return;
+#endif
   for (const char* p : {"fp32", "bf16"}) {
     const Run r = ddepth(std::string("infer --checkpoint run/checkpoint.safetensors --folder "
                                      "synth/seq_004/rgb --max-frames 2 --conv-precision ") +

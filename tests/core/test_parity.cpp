@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "bf16_build.h"
 #include "core/autograd.h"
 #include "core/ops.h"
 #include "fixture.h"
@@ -368,6 +369,7 @@ TEST_CASE("parity: conv2d matches PyTorch", "[parity]") {
 // in float32 and the usual bounds hold (that bf16 is taken on this shape at all is checked in
 // test_conv.cpp, "conv2d takes bf16 only where it pays").
 TEST_CASE("parity: conv2d with bf16 products matches PyTorch", "[parity]") {
+  if (!dd_test::bf16_kernels_built()) return;
   check_op("conv2d_bf16", [](const json& p, std::vector<Tensor>& in) {
     const dd::ConvPrecisionGuard precision(dd::ConvPrecision::bf16);
     return one(

@@ -1,0 +1,171 @@
+// Sixteen floats at a time on any CPU: the vector operations the convolution kernels are written
+// in (conv.cpp, conv_few_outputs.cpp, panel_runner.h).
+//
+// Where the build has AVX-512 (-march=native on this project's machines) every function is one
+// intrinsic and the kernels compile to exactly the instructions they had when they were written
+// in intrinsics. Elsewhere (AVX2, SSE, NEON) f32x16 is a GCC vector extension of 64 bytes, which
+// the compiler splits into the registers the target has; masked lanes are then handled lane by
+// lane, except for the full mask, which takes the plain load or store. Masked loads read only the
+// lanes of their mask, on every path: the kernels rely on it at the ends of rows.
+//
+//   f32x16 v = simd::load_masked(simd::lanes(n), p);   // p[0 .. n), zeros after
+//   simd::store_masked(q, simd::lanes(n), simd::fmadd(a, v, c));
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+
+#if defined(__AVX512F__) || defined(__FMA__)
+#include <immintrin.h>
+#endif
+#if defined(__AVX512F__)
+#define DD_SIMD_AVX512 1
+#else
+#define DD_SIMD_AVX512 0
+#endif
+
+namespace dd::simd {
+
+#if DD_SIMD_AVX512
+using f32x16 = __m512;
+using mask16 = __mmask16;
+#else
+typedef float f32x16 __attribute__((vector_size(64)));
+using mask16 = uint16_t;
+#endif
+
+constexpr mask16 kAll = 0xFFFF;
+
+// The first n lanes (n clamped to [0, 16]).
+inline mask16 lanes(int64_t n) {
+  const unsigned k = static_cast<unsigned>(std::clamp<int64_t>(n, 0, 16));
+#if DD_SIMD_AVX512
+  return static_cast<mask16>(_bzhi_u32(0xFFFF, k));
+#else
+  return static_cast<mask16>((1u << k) - 1u);
+#endif
+}
+
+// Bit i of the low 8 bits of m moved to bit 2i (the lanes of 8 values spread onto even lanes).
+inline mask16 spread_to_even(unsigned m) {
+#if DD_SIMD_AVX512
+  return static_cast<mask16>(_pdep_u32(m, 0x5555));
+#else
+  unsigned r = 0;
+  for (int i = 0; i < 8; ++i) r |= ((m >> i) & 1u) << (2 * i);
+  return static_cast<mask16>(r);
+#endif
+}
+
+#if DD_SIMD_AVX512
+
+inline f32x16 zero() {
+  return _mm512_setzero_ps();
+}
+inline f32x16 set1(float x) {
+  return _mm512_set1_ps(x);
+}
+inline f32x16 load(const float* p) {
+  return _mm512_loadu_ps(p);
+}
+inline void store(float* p, f32x16 v) {
+  _mm512_storeu_ps(p, v);
+}
+inline f32x16 load_masked(mask16 m, const float* p) {
+  return _mm512_maskz_loadu_ps(m, p);
+}
+inline void store_masked(float* p, mask16 m, f32x16 v) {
+  _mm512_mask_storeu_ps(p, m, v);
+}
+inline f32x16 add(f32x16 a, f32x16 b) {
+  return _mm512_add_ps(a, b);
+}
+inline f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
+  return _mm512_fmadd_ps(a, b, c);
+}
+// The lanes of m from b, the others from a.
+inline f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+  return _mm512_mask_mov_ps(a, m, b);
+}
+// Lanes 0, 2, ..., 30 of the 32 lanes of (lo, hi): a stride-2 row deinterleaved.
+inline f32x16 even_lanes(f32x16 lo, f32x16 hi) {
+  const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+  return _mm512_permutex2var_ps(lo, even, hi);
+}
+// Each of lanes 0-7 (low) or 8-15 (high) twice: x0 x0 x1 x1 ... (the adjoint of even_lanes).
+// (The maskz forms only avoid GCC 12's false "uninitialised" warning.)
+inline f32x16 twice_low(f32x16 v) {
+  const __m512i i = _mm512_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7);
+  return _mm512_maskz_permutexvar_ps(kAll, i, v);
+}
+inline f32x16 twice_high(f32x16 v) {
+  const __m512i i = _mm512_setr_epi32(8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15);
+  return _mm512_maskz_permutexvar_ps(kAll, i, v);
+}
+
+#else
+
+typedef int32_t i32x16 __attribute__((vector_size(64)));
+
+inline f32x16 zero() {
+  return f32x16{};
+}
+inline f32x16 set1(float x) {
+  return f32x16{} + x;
+}
+inline f32x16 load(const float* p) {
+  f32x16 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store(float* p, f32x16 v) {
+  std::memcpy(p, &v, sizeof v);
+}
+inline f32x16 load_masked(mask16 m, const float* p) {
+  if (m == kAll) return load(p);
+  f32x16 v{};
+  for (int i = 0; i < 16; ++i)
+    if ((m >> i) & 1) v[i] = p[i];
+  return v;
+}
+inline void store_masked(float* p, mask16 m, f32x16 v) {
+  if (m == kAll) return store(p, v);
+  for (int i = 0; i < 16; ++i)
+    if ((m >> i) & 1) p[i] = v[i];
+}
+inline f32x16 add(f32x16 a, f32x16 b) {
+  return a + b;
+}
+inline f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
+  return a * b + c;
+}
+inline f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+  for (int i = 0; i < 16; ++i)
+    if ((m >> i) & 1) a[i] = b[i];
+  return a;
+}
+inline f32x16 even_lanes(f32x16 lo, f32x16 hi) {
+  return __builtin_shuffle(lo, hi,
+                           i32x16{0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30});
+}
+inline f32x16 twice_low(f32x16 v) {
+  return __builtin_shuffle(v, i32x16{0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7});
+}
+inline f32x16 twice_high(f32x16 v) {
+  return __builtin_shuffle(v, i32x16{8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15});
+}
+
+// Eight floats, for the portable GEMM micro-kernel (conv.cpp): one AVX2 register.
+typedef float f32x8 __attribute__((vector_size(32)));
+inline f32x8 fmadd8(f32x8 a, f32x8 b, f32x8 c) {
+#if defined(__FMA__)
+  return _mm256_fmadd_ps(a, b, c);
+#else
+  return a * b + c;
+#endif
+}
+
+#endif
+
+}  // namespace dd::simd
