@@ -16,6 +16,7 @@
 
 #include "bench/bench_util.h"
 #include "core/kernels/conv.h"
+#include "core/kernels/gemm_bf16.h"
 
 namespace {
 
@@ -55,12 +56,14 @@ dd::Conv2dShape shape(int64_t n, int64_t c, int64_t h, int64_t w, int64_t o, int
   return s;
 }
 
-// conv2d/<fwd|fwdbwd>/<tag> and conv2d_bf16/<fwd|fwdbwd>/<tag> for one shape.
+// conv2d/<fwd|fwdbwd>/<tag> and conv2d_bf16/<fwd|fwdbwd>/<tag> for one shape (the bf16 ones only
+// where this build and CPU have the bf16 kernels).
 void add_both_precisions(const dd::Conv2dShape& s, const std::string& tag) {
   for (bool backward : {false, true}) {
     const std::string mode = backward ? "fwdbwd/" : "fwd/";
     dd::bench::add("conv2d/" + mode + tag,
                    [s, backward](benchmark::State& st) { run(st, s, backward); });
+    if (!dd::bf16::available()) continue;
     dd::Conv2dShape h = s;
     h.precision = dd::ConvPrecision::bf16;
     dd::bench::add("conv2d_bf16/" + mode + tag,

@@ -17,6 +17,7 @@
 
 #include "bench/bench_util.h"
 #include "core/autograd.h"
+#include "core/kernels/gemm_bf16.h"
 #include "core/ops.h"
 #include "nn/decoders.h"
 #include "nn/resnet.h"
@@ -73,6 +74,7 @@ int main(int argc, char** argv) {
     const dd::ConvPrecision precision = family.find("_bf16") != std::string::npos
                                             ? dd::ConvPrecision::bf16
                                             : dd::ConvPrecision::fp32;
+    if (precision == dd::ConvPrecision::bf16 && !dd::bf16::available()) continue;
     for (const char* mode : {"fwd", "fwdbwd"}) {
       const bool dec = family.rfind("depthnet", 0) == 0;
       // The decoder needs H and W divisible by 32 (five x2 upsamplings meet the encoder maps), so

@@ -40,7 +40,17 @@ import time
 from pathlib import Path
 
 TORCH_THREADS = 2
-PEAK_GFLOPS = 333.0  # 2 cores x 2 FMA ports x 16 fp32 lanes x 2 flops x 2.6 GHz (docs/ENGINE.md)
+# 2 cores x 2 FMA ports x 16 fp32 lanes x 2 flops x 2.6 GHz (docs/ENGINE.md); half of it with AVX2.
+PEAK_GFLOPS = {"avx512": 333.0, "avx2": 166.5}
+
+# --isa: what torch may use, set before it is imported. ATEN_CPU_CAPABILITY picks ATen's own
+# kernels; oneDNN (its convolutions) and OpenBLAS detect the CPU themselves and are capped by
+# their own variables. avx2 is the comparison for a build without AVX-512 (-DDD_MARCH=x86-64-v3).
+ISA_ENV = {
+    "avx512": {"ATEN_CPU_CAPABILITY": "avx512"},
+    "avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2",
+             "OPENBLAS_CORETYPE": "Haswell"},
+}
 
 # Which binary holds which families: used only to say what was skipped because it was not built.
 BINARY_FAMILIES = {
@@ -66,15 +76,19 @@ def parse_args():
     p.add_argument("--repetitions", type=int, default=3, help="repetitions per side (median kept)")
     p.add_argument("--min-time", type=float, default=0.3,
                    help="seconds per torch repetition (ours: each benchmark's MinTime, 0.3)")
+    p.add_argument("--isa", choices=sorted(ISA_ENV), default="avx512",
+                   help="the widest vectors torch may use; avx2 to compare a build without "
+                        "AVX-512 (default avx512)")
     return p.parse_args()
 
 
-def ensure_avx512_dispatch():
-    """Re-executes this script with ATEN_CPU_CAPABILITY=avx512 unless it is set (torch reads it at
-    import; its default dispatch here is AVX2)."""
-    if "ATEN_CPU_CAPABILITY" in os.environ:
+def ensure_dispatch(isa):
+    """Re-executes this script with the variables of ISA_ENV[isa] unless they are set already
+    (torch reads them at import; its default dispatch here is AVX2)."""
+    wanted = ISA_ENV[isa]
+    if all(os.environ.get(k) == v for k, v in wanted.items()):
         return
-    env = dict(os.environ, ATEN_CPU_CAPABILITY="avx512")
+    env = dict(os.environ, **wanted)
     os.execve(sys.executable, [sys.executable, os.path.abspath(__file__)] + sys.argv[1:], env)
 
 
@@ -387,7 +401,7 @@ def torch_blas(torch):
     return f"{label}; libblas.so.3 -> {alternative}"
 
 
-def machine_info(torch, blas):
+def machine_info(torch, blas, isa):
     try:
         lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
         model = next(line.split(":", 1)[1].strip() for line in lscpu.splitlines()
@@ -401,6 +415,8 @@ def machine_info(torch, blas):
         "torch": f"{torch.__version__}, {torch.get_num_threads()} threads, "
                  f"dispatch {capability.group(1) if capability else '?'}",
         "blas": blas,
+        "isa": isa,
+        "peak": PEAK_GFLOPS[isa],
         "load": load_average(),
     }
 
@@ -419,7 +435,7 @@ COLUMNS = [("name", "{}"), ("ours_ms", "{:.3f}"), ("torch_ms", "{:.3f}"), ("spee
            ("torch_peak", "{:.0%}")]
 
 
-def add_derived(row):
+def add_derived(row, peak):
     """speedup, and for conv2d the GFLOP/s of both sides and their fraction of the peak."""
     row["speedup"] = row["torch_ms"] / row["ours_ms"]
     family, mode, dims = parse_name(row["name"])
@@ -427,7 +443,7 @@ def add_derived(row):
         gflop = conv2d_flops(dims, mode) / 1e9
         for side in ("ours", "torch"):
             row[f"{side}_gflops"] = gflop / (row[f"{side}_ms"] * 1e-3)
-            row[f"{side}_peak"] = row[f"{side}_gflops"] / PEAK_GFLOPS
+            row[f"{side}_peak"] = row[f"{side}_gflops"] / peak
     return row
 
 
@@ -442,7 +458,8 @@ def table_cells(rows):
 def print_table(info, rows, skipped):
     print(f"\n{info['date']}  {info['cpu']}  (load average {info['load']})")
     print(f"torch {info['torch']}; BLAS: {info['blas']}")
-    print(f"speedup = torch_ms / ours_ms; peak = {PEAK_GFLOPS:.0f} GFLOP/s (conv2d only)")
+    print(f"torch limited to {info['isa']} ({', '.join(f'{k}={v}' for k, v in ISA_ENV[info['isa']].items())})")
+    print(f"speedup = torch_ms / ours_ms; peak = {info['peak']:.0f} GFLOP/s (conv2d only)")
     if float(info["load"].split()[0]) > 0.5:
         print("warning: other work was running (load average above 0.5): the ratios are noisy")
     print()
@@ -465,7 +482,9 @@ def write_markdown(path, info, rows, skipped, repetitions):
         f"- torch: {info['torch']}",
         f"- torch's BLAS: {info['blas']}",
         f"- medians of {repetitions} repetitions each side, measured alternately in one run;",
-        f"  speedup = torch_ms / ours_ms (> 1: ours is faster); peak {PEAK_GFLOPS:.0f} GFLOP/s",
+        f"- torch limited to {info['isa']}: "
+        + ", ".join(f"{k}={v}" for k, v in ISA_ENV[info["isa"]].items()),
+        f"  speedup = torch_ms / ours_ms (> 1: ours is faster); peak {info['peak']:.0f} GFLOP/s",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|",
@@ -503,7 +522,8 @@ def compare_all(torch, F, binaries, args):
                 skipped.append(f"{clean}: {binary.name} failed ({e})")
                 continue
             theirs = run_torch(torch, F, name, args.repetitions, args.min_time)
-            rows.append(add_derived({"name": clean, "ours_ms": ours, "torch_ms": theirs}))
+            rows.append(add_derived({"name": clean, "ours_ms": ours, "torch_ms": theirs},
+                                    PEAK_GFLOPS[args.isa]))
             print(f"  {clean}: ours {ours:.3f} ms, torch {theirs:.3f} ms", file=sys.stderr,
                   flush=True)
     return rows, skipped
@@ -511,11 +531,11 @@ def compare_all(torch, F, binaries, args):
 
 def main():
     args = parse_args()
-    ensure_avx512_dispatch()
+    ensure_dispatch(args.isa)
     import torch
     import torch.nn.functional as F
     torch.set_num_threads(TORCH_THREADS)
-    info = machine_info(torch, torch_blas(torch))
+    info = machine_info(torch, torch_blas(torch), args.isa)
 
     binaries = find_binaries(args.build)
     rows, skipped = compare_all(torch, F, binaries, args)

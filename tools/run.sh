@@ -3,10 +3,13 @@
 #   tools/run.sh demo        the main job: render, train, evaluate, fit KITTI (outputs/demo/)
 #   tools/run.sh test        install what is missing, build, run every fast test (ends with ctest's summary)
 #   tools/run.sh test-slow   the tests labelled "slow"
+#   tools/run.sh test-portable  the fast tests on a build for CPUs without AVX-512 (x86-64-v3:
+#                            AVX2 + FMA), in build-x86-64-v3: the kernels' portable path
 #   tools/run.sh bench       Google Benchmark programs + the same work in PyTorch, ratio table
 #   tools/run.sh build       install + configure + build only
 #   tools/run.sh deps        install the Debian packages only
-# Environment: BUILD_DIR (default build), JOBS (default: number of cores).
+# Environment: BUILD_DIR (default build), JOBS (default: number of cores), DD_MARCH (a -march=
+# target instead of this machine's CPU, e.g. x86-64-v3; default native).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -42,7 +45,7 @@ ensure_packages() {
 # Arguments go to `cmake --build` (e.g. --target ddepth); without them everything is built.
 configure_and_build() {
   ensure_packages "${BUILD_PACKAGES[@]}"
-  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null
+  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DDD_MARCH="${DD_MARCH:-}" >/dev/null
   cmake --build "$BUILD_DIR" -j "$JOBS" "$@"
 }
 
@@ -59,6 +62,12 @@ case "$cmd" in
     configure_and_build
     cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -L slow "$@"
     ;;
+  test-portable)
+    DD_MARCH=x86-64-v3
+    BUILD_DIR=${PORTABLE_BUILD_DIR:-$ROOT/build-x86-64-v3}
+    configure_and_build
+    cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -j "$JOBS" -LE slow "$@"
+    ;;
   bench)
     configure_and_build
     ensure_packages "${TORCH_PACKAGES[@]}"
@@ -72,7 +81,7 @@ case "$cmd" in
     "$BUILD_DIR/tools/ddepth" demo "$@"
     ;;
   *)
-    sed -n '2,10p' "$0"
+    sed -n '2,12p' "$0"
     exit 2
     ;;
 esac

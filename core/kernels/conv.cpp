@@ -119,7 +119,7 @@ __attribute__((always_inline)) inline void micro_chunk(int64_t R, const float* a
     const float* br = b + r * kPanel;
 #pragma GCC unroll 4
     for (int i = 0; i < MR; ++i) {
-      const simd::f32x8 ai = simd::f32x8{} + (AT ? a[r * lda + i] : a[i * lda + r]);
+      const simd::f32x8 ai = simd::set1x8(AT ? a[r * lda + i] : a[i * lda + r]);
 #pragma GCC unroll 4
       for (int v = 0; v < NC; ++v) {
         simd::f32x8 bv;
@@ -233,7 +233,7 @@ void valid_span(int64_t iw0, int64_t s, int64_t len, int64_t W, int64_t& lo, int
 // 16 consecutive outputs of a run with stride S from src (input column of output 0 of the
 // chunk), reading only the lanes in `in` (masked loads never touch memory outside them).
 template <int S>
-simd::f32x16 load_strided(const float* src, simd::mask16 in) {
+DD_SIMD_HELPER simd::f32x16 load_strided(const float* src, simd::mask16 in) {
   if constexpr (S == 1) {
     return simd::load_masked(in, src);
   } else {
@@ -422,7 +422,7 @@ void plan_tile(const Geo& g, int64_t g0, int64_t ng, bool panels, int64_t pstrid
 
 // dx[j*S] += in[j] for the lanes j of m; p is the element of lane 0.
 template <int S>
-void add_strided(float* p, simd::mask16 m, simd::f32x16 in) {
+DD_SIMD_HELPER void add_strided(float* p, simd::mask16 m, simd::f32x16 in) {
   if constexpr (S == 1) {
     simd::store_masked(p, m, simd::add(simd::load_masked(m, p), in));
   } else {
@@ -495,7 +495,7 @@ class RowCursor {
 
 // The 16 lanes of vector v of a row (zeros where the plan's masks say padding).
 template <int S>
-simd::f32x16 row_lanes(const PlanRow& r, const Tile& t, int v) {
+DD_SIMD_HELPER simd::f32x16 row_lanes(const PlanRow& r, const Tile& t, int v) {
   simd::f32x16 val = r.m0[v] ? load_strided<S>(r.xk + t.base0[v], r.m0[v]) : simd::zero();
   if (r.m1[v]) val = simd::select(val, r.m1[v], load_strided<S>(r.xk + t.base1[v], r.m1[v]));
   return val;

@@ -16,13 +16,25 @@
 #include <cstdint>
 #include <cstring>
 
-#if defined(__AVX512F__) || defined(__FMA__)
+#if defined(__AVX512F__) || defined(__AVX2__) || defined(__FMA__)
 #include <immintrin.h>
 #endif
 #if defined(__AVX512F__)
 #define DD_SIMD_AVX512 1
 #else
 #define DD_SIMD_AVX512 0
+#endif
+
+// Without AVX-512 a 16-float vector passed or returned by value through a call is a trip through
+// memory, so there these functions, and the kernels' helpers that take or return vectors
+// (DD_SIMD_HELPER), are forced inline. With AVX-512 the compiler decides, as it did before this
+// header existed.
+#if DD_SIMD_AVX512
+#define DD_SIMD_INLINE inline
+#define DD_SIMD_HELPER
+#else
+#define DD_SIMD_INLINE inline __attribute__((always_inline))
+#define DD_SIMD_HELPER inline __attribute__((always_inline))
 #endif
 
 namespace dd::simd {
@@ -38,7 +50,7 @@ using mask16 = uint16_t;
 constexpr mask16 kAll = 0xFFFF;
 
 // The first n lanes (n clamped to [0, 16]).
-inline mask16 lanes(int64_t n) {
+DD_SIMD_INLINE mask16 lanes(int64_t n) {
   const unsigned k = static_cast<unsigned>(std::clamp<int64_t>(n, 0, 16));
 #if DD_SIMD_AVX512
   return static_cast<mask16>(_bzhi_u32(0xFFFF, k));
@@ -48,7 +60,7 @@ inline mask16 lanes(int64_t n) {
 }
 
 // Bit i of the low 8 bits of m moved to bit 2i (the lanes of 8 values spread onto even lanes).
-inline mask16 spread_to_even(unsigned m) {
+DD_SIMD_INLINE mask16 spread_to_even(unsigned m) {
 #if DD_SIMD_AVX512
   return static_cast<mask16>(_pdep_u32(m, 0x5555));
 #else
@@ -60,46 +72,46 @@ inline mask16 spread_to_even(unsigned m) {
 
 #if DD_SIMD_AVX512
 
-inline f32x16 zero() {
+DD_SIMD_INLINE f32x16 zero() {
   return _mm512_setzero_ps();
 }
-inline f32x16 set1(float x) {
+DD_SIMD_INLINE f32x16 set1(float x) {
   return _mm512_set1_ps(x);
 }
-inline f32x16 load(const float* p) {
+DD_SIMD_INLINE f32x16 load(const float* p) {
   return _mm512_loadu_ps(p);
 }
-inline void store(float* p, f32x16 v) {
+DD_SIMD_INLINE void store(float* p, f32x16 v) {
   _mm512_storeu_ps(p, v);
 }
-inline f32x16 load_masked(mask16 m, const float* p) {
+DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
   return _mm512_maskz_loadu_ps(m, p);
 }
-inline void store_masked(float* p, mask16 m, f32x16 v) {
+DD_SIMD_INLINE void store_masked(float* p, mask16 m, f32x16 v) {
   _mm512_mask_storeu_ps(p, m, v);
 }
-inline f32x16 add(f32x16 a, f32x16 b) {
+DD_SIMD_INLINE f32x16 add(f32x16 a, f32x16 b) {
   return _mm512_add_ps(a, b);
 }
-inline f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
+DD_SIMD_INLINE f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
   return _mm512_fmadd_ps(a, b, c);
 }
 // The lanes of m from b, the others from a.
-inline f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
   return _mm512_mask_mov_ps(a, m, b);
 }
 // Lanes 0, 2, ..., 30 of the 32 lanes of (lo, hi): a stride-2 row deinterleaved.
-inline f32x16 even_lanes(f32x16 lo, f32x16 hi) {
+DD_SIMD_INLINE f32x16 even_lanes(f32x16 lo, f32x16 hi) {
   const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
   return _mm512_permutex2var_ps(lo, even, hi);
 }
 // Each of lanes 0-7 (low) or 8-15 (high) twice: x0 x0 x1 x1 ... (the adjoint of even_lanes).
 // (The maskz forms only avoid GCC 12's false "uninitialised" warning.)
-inline f32x16 twice_low(f32x16 v) {
+DD_SIMD_INLINE f32x16 twice_low(f32x16 v) {
   const __m512i i = _mm512_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7);
   return _mm512_maskz_permutexvar_ps(kAll, i, v);
 }
-inline f32x16 twice_high(f32x16 v) {
+DD_SIMD_INLINE f32x16 twice_high(f32x16 v) {
   const __m512i i = _mm512_setr_epi32(8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15);
   return _mm512_maskz_permutexvar_ps(kAll, i, v);
 }
@@ -108,57 +120,100 @@ inline f32x16 twice_high(f32x16 v) {
 
 typedef int32_t i32x16 __attribute__((vector_size(64)));
 
-inline f32x16 zero() {
+DD_SIMD_INLINE f32x16 zero() {
   return f32x16{};
 }
-inline f32x16 set1(float x) {
-  return f32x16{} + x;
+// (Not f32x16{} + x: GCC cannot drop the addition of +0, which would turn -0 into +0.)
+DD_SIMD_INLINE f32x16 set1(float x) {
+  return f32x16{x, x, x, x, x, x, x, x, x, x, x, x, x, x, x, x};
 }
-inline f32x16 load(const float* p) {
+DD_SIMD_INLINE f32x16 load(const float* p) {
   f32x16 v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-inline void store(float* p, f32x16 v) {
+DD_SIMD_INLINE void store(float* p, f32x16 v) {
   std::memcpy(p, &v, sizeof v);
 }
-inline f32x16 load_masked(mask16 m, const float* p) {
+#if defined(__AVX2__)
+// AVX2 selects lanes by a vector of all-ones or zero words, and its masked moves (VMASKMOVPS)
+// read and write only the selected lanes, as AVX-512's do; a 16-float vector is two halves.
+DD_SIMD_INLINE __m256i lane_words(unsigned m8) {
+  const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+  return _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(static_cast<int>(m8)), bit), bit);
+}
+DD_SIMD_INLINE __m256 half(const f32x16& v, int h) {
+  __m256 x;
+  std::memcpy(&x, reinterpret_cast<const char*>(&v) + 32 * h, sizeof x);
+  return x;
+}
+DD_SIMD_INLINE f32x16 join(__m256 lo, __m256 hi) {
+  f32x16 v;
+  std::memcpy(&v, &lo, sizeof lo);
+  std::memcpy(reinterpret_cast<char*>(&v) + 32, &hi, sizeof hi);
+  return v;
+}
+DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
+  if (m == kAll) return load(p);
+  return join(_mm256_maskload_ps(p, lane_words(m & 0xFFu)),
+              _mm256_maskload_ps(p + 8, lane_words(m >> 8)));
+}
+DD_SIMD_INLINE void store_masked(float* p, mask16 m, f32x16 v) {
+  if (m == kAll) return store(p, v);
+  _mm256_maskstore_ps(p, lane_words(m & 0xFFu), half(v, 0));
+  _mm256_maskstore_ps(p + 8, lane_words(m >> 8), half(v, 1));
+}
+DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+  return join(_mm256_blendv_ps(half(a, 0), half(b, 0), _mm256_castsi256_ps(lane_words(m & 0xFFu))),
+              _mm256_blendv_ps(half(a, 1), half(b, 1), _mm256_castsi256_ps(lane_words(m >> 8))));
+}
+#else
+DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
   if (m == kAll) return load(p);
   f32x16 v{};
   for (int i = 0; i < 16; ++i)
     if ((m >> i) & 1) v[i] = p[i];
   return v;
 }
-inline void store_masked(float* p, mask16 m, f32x16 v) {
+DD_SIMD_INLINE void store_masked(float* p, mask16 m, f32x16 v) {
   if (m == kAll) return store(p, v);
   for (int i = 0; i < 16; ++i)
     if ((m >> i) & 1) p[i] = v[i];
 }
-inline f32x16 add(f32x16 a, f32x16 b) {
-  return a + b;
-}
-inline f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
-  return a * b + c;
-}
-inline f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
   for (int i = 0; i < 16; ++i)
     if ((m >> i) & 1) a[i] = b[i];
   return a;
 }
-inline f32x16 even_lanes(f32x16 lo, f32x16 hi) {
+#endif
+DD_SIMD_INLINE f32x16 add(f32x16 a, f32x16 b) {
+  return a + b;
+}
+DD_SIMD_INLINE f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
+#if defined(__AVX2__) && defined(__FMA__)
+  return join(_mm256_fmadd_ps(half(a, 0), half(b, 0), half(c, 0)),
+              _mm256_fmadd_ps(half(a, 1), half(b, 1), half(c, 1)));
+#else
+  return a * b + c;
+#endif
+}
+DD_SIMD_INLINE f32x16 even_lanes(f32x16 lo, f32x16 hi) {
   return __builtin_shuffle(lo, hi,
                            i32x16{0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30});
 }
-inline f32x16 twice_low(f32x16 v) {
+DD_SIMD_INLINE f32x16 twice_low(f32x16 v) {
   return __builtin_shuffle(v, i32x16{0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7});
 }
-inline f32x16 twice_high(f32x16 v) {
+DD_SIMD_INLINE f32x16 twice_high(f32x16 v) {
   return __builtin_shuffle(v, i32x16{8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15});
 }
 
 // Eight floats, for the portable GEMM micro-kernel (conv.cpp): one AVX2 register.
 typedef float f32x8 __attribute__((vector_size(32)));
-inline f32x8 fmadd8(f32x8 a, f32x8 b, f32x8 c) {
+DD_SIMD_INLINE f32x8 set1x8(float x) {
+  return f32x8{x, x, x, x, x, x, x, x};
+}
+DD_SIMD_INLINE f32x8 fmadd8(f32x8 a, f32x8 b, f32x8 c) {
 #if defined(__FMA__)
   return _mm256_fmadd_ps(a, b, c);
 #else
