@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "core/kernels/simd.h"
+
 namespace dd::bench {
 
 using Vec = std::vector<float>;
@@ -39,7 +41,9 @@ benchmark::internal::Benchmark* add(const std::string& name, Fn fn, double min_t
 }
 
 // Google Benchmark's main, after the benchmarks are registered.
+// The context names the kernels' instruction set (dd_kernels), which compare_torch.py reports.
 inline int run(int argc, char** argv) {
+  benchmark::AddCustomContext("dd_kernels", dd::simd::instruction_set());
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

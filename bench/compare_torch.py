@@ -139,12 +139,17 @@ def list_benchmarks(binary, regex):
     return [line.strip() for line in out.splitlines() if line.strip()]
 
 
+# The instruction sets our binaries said their kernels use (bench_util.h's context "dd_kernels").
+OURS_KERNELS = set()
+
+
 def run_ours(binary, name, repetitions):
     """Median real time in ms of one benchmark: the 'median' aggregate, or with one repetition (no
     aggregates then) the plain run."""
     cmd = [str(binary), f"--benchmark_filter=^{re.escape(name)}$", "--benchmark_format=json",
            f"--benchmark_repetitions={repetitions}", "--benchmark_report_aggregates_only=true"]
     report = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    OURS_KERNELS.add(report.get("context", {}).get("dd_kernels", "?"))
     to_ms = {"ns": 1e-6, "us": 1e-3, "ms": 1.0, "s": 1e3}
     runs = [b for b in report["benchmarks"] if b.get("run_name", b["name"]) == name]
     medians = [b for b in runs if b.get("aggregate_name") == "median"]
@@ -458,6 +463,7 @@ def table_cells(rows):
 def print_table(info, rows, skipped):
     print(f"\n{info['date']}  {info['cpu']}  (load average {info['load']})")
     print(f"torch {info['torch']}; BLAS: {info['blas']}")
+    print(f"ours: {info['ours']} kernels")
     print(f"torch limited to {info['isa']} ({', '.join(f'{k}={v}' for k, v in ISA_ENV[info['isa']].items())})")
     print(f"speedup = torch_ms / ours_ms; peak = {info['peak']:.0f} GFLOP/s (conv2d only)")
     if float(info["load"].split()[0]) > 0.5:
@@ -482,6 +488,7 @@ def write_markdown(path, info, rows, skipped, repetitions):
         f"- torch: {info['torch']}",
         f"- torch's BLAS: {info['blas']}",
         f"- medians of {repetitions} repetitions each side, measured alternately in one run;",
+        f"- ours: {info['ours']} kernels (the build's instruction set)",
         f"- torch limited to {info['isa']}: "
         + ", ".join(f"{k}={v}" for k, v in ISA_ENV[info["isa"]].items()),
         f"  speedup = torch_ms / ours_ms (> 1: ours is faster); peak {info['peak']:.0f} GFLOP/s",
@@ -540,6 +547,7 @@ def main():
     binaries = find_binaries(args.build)
     rows, skipped = compare_all(torch, F, binaries, args)
     info["load"] += f" .. {load_average()}"
+    info["ours"] = ", ".join(sorted(OURS_KERNELS)) or "?"
     skipped += missing_binaries(args.build, binaries)
 
     print_table(info, rows, skipped)

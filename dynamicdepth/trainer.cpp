@@ -13,6 +13,7 @@
 
 #include "core/autograd.h"
 #include "core/file_io.h"
+#include "core/kernels/simd.h"
 #include "core/profile.h"
 #include "core/progress.h"
 #include "dynamicdepth/data/cityscapes.h"
@@ -453,8 +454,9 @@ TrainSummary Trainer::run() {
         "# Where a training step's time goes\n\n" + std::to_string(profiled_steps) +
         " steps (steps " + std::to_string(position_.step - profiled_steps + 1) + "-" +
         std::to_string(position_.step) + "), " + fixed(profiled_seconds * 1e3 / profiled_steps, 1) +
-        " ms a step of wall time, " + std::to_string(config_.threads) +
-        " threads. Times are exclusive (an op called inside another is charged to itself); "
+        " ms a step of wall time, " + std::to_string(config_.threads) + " threads, " +
+        simd::instruction_set() + " kernels, convolutions in " + config_.conv_precision +
+        ". Times are exclusive (an op called inside another is charged to itself); "
         "'(backward)' is the op's backward closure and the ops it calls.\n\n" +
         profile::markdown_table(profile::rows(), profiled_seconds, profiled_steps) +
         "\n## The convolutions by shape\n\nEach kernel call timed whole: 'forward', 'dx' (the "

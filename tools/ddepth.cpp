@@ -9,8 +9,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <string>
 
 #include "core/error.h"
+#include "core/kernels/simd.h"
+#include "core/ops.h"
 #include "tools/commands.h"
 
 namespace {
@@ -27,6 +30,19 @@ void ensure_passive_wait_policy(char** argv) {
   // execv failed (no /proc): carry on with the default policy.
 }
 
+// What --version says: the kernels' instruction set and whether bf16 convolutions can run, the
+// two things that decide which of docs/BENCHMARKS.md's figures apply to this build.
+std::string build_description() {
+  std::string bf16 = "bf16 convolutions available";
+  try {
+    dd::require_conv_precision(dd::ConvPrecision::bf16);
+  } catch (const dd::Error& e) {
+    bf16 = e.what();
+  }
+  return std::string("ddepth, DynamicDepth on a CPU engine of its own\nkernels: ") +
+         dd::simd::instruction_set() + "\n" + bf16 + "\ncompiler: GCC " + __VERSION__;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -36,6 +52,7 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   CLI::App app{"ddepth: DynamicDepth (ECCV 2022) on a CPU engine of its own"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", build_description());
   std::map<CLI::App*, dd::tools::Command> commands;
   auto add = [&](const char* name, const char* help, dd::tools::Command (*make)(CLI::App&)) {
     CLI::App* sub = app.add_subcommand(name, help);

@@ -1,9 +1,10 @@
 // 2-d convolution on raw float pointers (contiguous NCHW), forward and both backward passes.
 //
-// What it is: im2col + matrix multiply, the ggml/darknet way, with our own AVX-512 GEMM
-// micro-kernels instead of a BLAS. The column matrix is never materialised whole: each thread packs
-// cache-sized tiles of it straight into the layout the micro-kernel reads, and the backward passes
-// recompute those tiles from x instead of saving them.
+// What it is: im2col + matrix multiply, the ggml/darknet way, with our own GEMM micro-kernels
+// instead of a BLAS (AVX-512, or portable vectors where the target lacks it: simd.h). The column
+// matrix is never materialised whole: each thread packs cache-sized tiles of it straight into the
+// layout the micro-kernel reads, and the backward passes recompute those tiles from x instead of
+// saving them.
 //   forward          y     = W * cols(x)             [Cout, K] x [K, N*P]
 //   backward input   stride 1: dx = the forward convolution of dy with W flipped and transposed;
 //                    else dcols = W^T * dy, dx = col2im(dcols)

@@ -4,9 +4,9 @@
 // Where the build has AVX-512 (-march=native on this project's machines) every function is one
 // intrinsic and the kernels compile to exactly the instructions they had when they were written
 // in intrinsics. Elsewhere (AVX2, SSE, NEON) f32x16 is a GCC vector extension of 64 bytes, which
-// the compiler splits into the registers the target has; masked lanes are then handled lane by
-// lane, except for the full mask, which takes the plain load or store. Masked loads read only the
-// lanes of their mask, on every path: the kernels rely on it at the ends of rows.
+// the compiler splits into the registers the target has; masked lanes then take AVX2's masked
+// moves, or without AVX2 go lane by lane (a full mask takes the plain load or store). Masked loads
+// read only the lanes of their mask, on every path: the kernels rely on it at the ends of rows.
 //
 //   f32x16 v = simd::load_masked(simd::lanes(n), p);   // p[0 .. n), zeros after
 //   simd::store_masked(q, simd::lanes(n), simd::fmadd(a, v, c));
@@ -48,6 +48,11 @@ using mask16 = uint16_t;
 #endif
 
 constexpr mask16 kAll = 0xFFFF;
+
+// The vectors the kernels of this build use: "AVX-512", "AVX2 + FMA" or "generic vectors" (what
+// the compiler makes of GCC's vector extensions for the target, e.g. SSE2). Said by ddepth
+// --version, the profile and the benchmarks, so that a figure names the path it measured.
+const char* instruction_set();
 
 // The first n lanes (n clamped to [0, 16]).
 DD_SIMD_INLINE mask16 lanes(int64_t n) {

@@ -98,6 +98,27 @@ bool says(const Run& r, const std::string& text) {
 
 }  // namespace
 
+// --version names the kernels' instruction set for the flags this test was compiled with (the
+// project's: the same -march as ddepth) and whether bf16 can run.
+TEST_CASE("ddepth --version names the kernels' instruction set and the bf16 status", "[cli]") {
+  TempDir dir;
+  const Run r = ddepth("--version", dir.path());
+  INFO(r.output);
+  CHECK(r.status == 0);
+#if defined(__AVX512F__)
+  CHECK(says(r, "kernels: AVX-512\n"));
+#elif defined(__AVX2__) && defined(__FMA__)
+  CHECK(says(r, "kernels: AVX2 + FMA\n"));
+#else
+  CHECK(says(r, "kernels: generic vectors\n"));
+#endif
+#ifdef __AVX512BF16__
+  CHECK(says(r, "bf16 convolutions available"));
+#else
+  CHECK(says(r, "conv precision bf16: needs a CPU with AVX512-BF16"));
+#endif
+}
+
 TEST_CASE("ddepth synth renders the sequences, frames and splits asked for", "[cli]") {
   TinyRun t;
   // 5 sequences: one tenth (at least one) each for test and val, the rest train.
