@@ -3,6 +3,7 @@
 //   ddepth train   train DynamicDepth from a JSON config
 //   ddepth eval    the seven metrics on a test split (Tables 1 and 2)
 //   ddepth infer   depth for an image pair, a folder of frames or a video
+//   ddepth --version   the kernels' instruction set (AVX-512, AVX2 + FMA or generic) and bf16
 // `ddepth <command> --help` lists each command's options with their defaults.
 #include <unistd.h>
 
@@ -39,8 +40,13 @@ std::string build_description() {
   } catch (const dd::Error& e) {
     bf16 = e.what();
   }
+#if defined(__clang__)
+  const char* compiler = "clang " __clang_version__;
+#else
+  const char* compiler = "GCC " __VERSION__;
+#endif
   return std::string("ddepth, DynamicDepth on a CPU engine of its own\nkernels: ") +
-         dd::simd::instruction_set() + "\n" + bf16 + "\ncompiler: GCC " + __VERSION__;
+         dd::simd::instruction_set() + "\n" + bf16 + "\ncompiler: " + compiler;
 }
 
 }  // namespace

@@ -9,6 +9,8 @@
 //   Kernel::run<MR, NV, AT>(R, a, lda, b, c, ldc, mask, accumulate, bias)   (static)
 //   A element type T: float, or uint32 bfloat16 pairs; AT: A is stored transposed, so block i
 //   starts at a + i instead of a + i*lda.
+// store_block is for the AVX-512 kernels, whose accumulators are zmm registers; the portable
+// float32 kernel (conv.cpp, builds without AVX-512) stores its block itself.
 #pragma once
 
 #include <cstdint>

@@ -340,6 +340,12 @@ TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel pe
 TEST_CASE("ddepth infer --conv-precision bf16 gives nearly float32's depth", "[cli]") {
   TinyRun t;
   REQUIRE(t.train("run", "--set encoder_width=32").status == 0);
+  const Run bad = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb "
+      "--conv-precision fp16",
+      t.dir.path());
+  CHECK(bad.status != 0);
+  CHECK(says(bad, "expected \"fp32\" or \"bf16\", got \"fp16\""));
 #ifndef __AVX512BF16__
   WARN("this build has no bf16 kernels: checking that bf16 is refused instead");
   const Run refused = ddepth(
@@ -380,12 +386,6 @@ TEST_CASE("ddepth infer --conv-precision bf16 gives nearly float32's depth", "[c
   }
   CHECK(differ > a.size() / 2);
   CHECK(rel / double(a.size()) < 1e-3);
-  const Run bad = ddepth(
-      "infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb "
-      "--conv-precision fp16",
-      t.dir.path());
-  CHECK(bad.status != 0);
-  CHECK(says(bad, "expected \"fp32\" or \"bf16\", got \"fp16\""));
 }
 
 TEST_CASE("ddepth infer reads a video file frame by frame", "[cli]") {
