@@ -14,7 +14,8 @@ per-pixel noise) since its memory access pattern, not its values, sets the time.
 How: one name at a time, ours then torch's, so that both sides of a ratio see the same machine load.
 Ours: the binary with --benchmark_repetitions=N --benchmark_report_aggregates_only=true, its
 "median" aggregate. Torch: 2 threads (torch.set_num_threads(2); it defaults to 1 here),
-ATEN_CPU_CAPABILITY=avx512 (read at import: the script re-executes itself with it set), a warm-up,
+ATEN_CPU_CAPABILITY=avx512, or with --isa avx2 torch held to AVX2 (ISA_ENV; read at import: the
+script re-executes itself with the variables set), a warm-up,
 then N samples, each the mean of enough calls to last --min-time seconds (as Google Benchmark
 does with our benchmarks' MinTime(0.3)), and their median.
 The header names the BLAS torch loaded: Debian's torch falls back to it for small convolutions, and

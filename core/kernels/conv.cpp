@@ -239,8 +239,8 @@ DD_SIMD_HELPER simd::f32x16 load_strided(const float* src, simd::mask16 in) {
   } else {
     // Deinterleave: the even lanes of two vectors. (An empty half is not loaded: masked loads under
     // an empty mask are slow here.)
-    const simd::mask16 m0 = static_cast<simd::mask16>(simd::spread_to_even(in));
-    const simd::mask16 m1 = static_cast<simd::mask16>(simd::spread_to_even(in >> 8));
+    const simd::mask16 m0 = simd::spread_to_even(in);
+    const simd::mask16 m1 = simd::spread_to_even(in >> 8);
     const simd::f32x16 v0 = m0 ? simd::load_masked(m0, src) : simd::zero();
     const simd::f32x16 v1 = m1 ? simd::load_masked(m1, src + 16) : simd::zero();
     return simd::even_lanes(v0, v1);
@@ -288,7 +288,7 @@ void scatter_add_run(float* dst, const float* in, int64_t s, int64_t lo, int64_t
     // Spread 8 inputs onto the even lanes of a vector and add it under the mask 0x5555.
     for (int64_t j = lo; j < hi; j += 8) {
       const simd::mask16 m8 = simd::lanes(std::min<int64_t>(hi - j, 8));
-      const simd::mask16 m = static_cast<simd::mask16>(simd::spread_to_even(m8));
+      const simd::mask16 m = simd::spread_to_even(m8);
       const simd::f32x16 v = simd::twice_low(simd::load_masked(m8, in + j));
       float* p = dst + 2 * j;
       simd::store_masked(p, m, simd::add(simd::load_masked(m, p), v));
@@ -427,8 +427,8 @@ DD_SIMD_HELPER void add_strided(float* p, simd::mask16 m, simd::f32x16 in) {
     simd::store_masked(p, m, simd::add(simd::load_masked(m, p), in));
   } else {
     // Lanes 0-7 go to the even elements of p[0, 16), lanes 8-15 to those of p[16, 32).
-    const simd::mask16 m0 = static_cast<simd::mask16>(simd::spread_to_even(m));
-    const simd::mask16 m1 = static_cast<simd::mask16>(simd::spread_to_even(m >> 8));
+    const simd::mask16 m0 = simd::spread_to_even(m);
+    const simd::mask16 m1 = simd::spread_to_even(m >> 8);
     if (m0) {
       const simd::f32x16 v = simd::twice_low(in);
       simd::store_masked(p, m0, simd::add(simd::load_masked(m0, p), v));
@@ -632,8 +632,9 @@ void col2im(float* dx, const Geo& g, const Tile& t, int64_t k0, int64_t k1, cons
   }
 }
 
-// dst [16, ldd] = the transpose of src [16, lds]: the classic rounds of 32-bit, 64-bit and
-// 128-bit lane shuffles. (The maskz forms only avoid GCC 12's false "uninitialised" warning.)
+// dst [16, ldd] = the transpose of src [16, lds]: with AVX-512 the classic rounds of 32-bit,
+// 64-bit and 128-bit lane shuffles (the maskz forms only avoid GCC 12's false "uninitialised"
+// warning); without it, plain loops.
 #if DD_SIMD_AVX512
 void transpose16(const float* src, int64_t lds, float* dst, int64_t ldd) {
   simd::f32x16 r[16], t[16];
