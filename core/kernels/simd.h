@@ -3,10 +3,11 @@
 //
 // Where the build has AVX-512 (-march=native on this project's machines) every function is one
 // intrinsic and the kernels compile to exactly the instructions they had when they were written
-// in intrinsics. Elsewhere (AVX2, SSE, NEON) f32x16 is a GCC vector extension of 64 bytes, which
-// the compiler splits into the registers the target has; masked lanes then take AVX2's masked
-// moves, or without AVX2 go lane by lane (a full mask takes the plain load or store). Masked loads
-// read only the lanes of their mask, on every path: the kernels rely on it at the ends of rows.
+// in intrinsics. With AVX2 f32x16 is a pair of 8-float registers and each function two AVX2
+// intrinsics (masked lanes take AVX2's masked moves). Elsewhere (SSE, NEON) it is a GCC vector
+// extension of 64 bytes, which the compiler splits into the registers the target has, and masked
+// lanes go one by one (a full mask takes the plain load or store). Masked loads read only the
+// lanes of their mask, on every path: the kernels rely on it at the ends of rows.
 //
 //   f32x16 v = simd::load_masked(simd::lanes(n), p);   // p[0 .. n), zeros after
 //   simd::store_masked(q, simd::lanes(n), simd::fmadd(a, v, c));
@@ -42,6 +43,14 @@ namespace dd::simd {
 #if DD_SIMD_AVX512
 using f32x16 = __m512;
 using mask16 = __mmask16;
+#elif defined(__AVX2__)
+// Two AVX2 registers. (A GCC vector of 64 bytes is not kept in registers here: wherever it meets
+// an intrinsic it goes through the stack, 16 bytes at a time, which made im2col 2.4x slower
+// than with AVX-512 for the same bytes; measured, docs/BENCHMARKS.md section 7.)
+struct f32x16 {
+  __m256 lo, hi;
+};
+using mask16 = uint16_t;
 #else
 typedef float f32x16 __attribute__((vector_size(64)));
 using mask16 = uint16_t;
@@ -69,8 +78,11 @@ DD_SIMD_INLINE mask16 spread_to_even(unsigned m) {
 #if DD_SIMD_AVX512
   return static_cast<mask16>(_pdep_u32(m, 0x5555));
 #else
-  unsigned r = 0;
-  for (int i = 0; i < 8; ++i) r |= ((m >> i) & 1u) << (2 * i);
+  // Shifts and masks rather than BMI2's PDEP, which some AVX2 CPUs (AMD before Zen 3) microcode.
+  unsigned r = m & 0xFFu;
+  r = (r | (r << 4)) & 0x0F0Fu;
+  r = (r | (r << 2)) & 0x3333u;
+  r = (r | (r << 1)) & 0x5555u;
   return static_cast<mask16>(r);
 #endif
 }
@@ -121,6 +133,70 @@ DD_SIMD_INLINE f32x16 twice_high(f32x16 v) {
   return _mm512_maskz_permutexvar_ps(kAll, i, v);
 }
 
+#elif defined(__AVX2__)
+
+// AVX2 selects lanes by a vector of all-ones or zero words, and its masked moves (VMASKMOVPS)
+// read and write only the selected lanes, as AVX-512's do.
+DD_SIMD_INLINE __m256i lane_words(unsigned m8) {
+  const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+  return _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(static_cast<int>(m8)), bit), bit);
+}
+DD_SIMD_INLINE f32x16 zero() {
+  return {_mm256_setzero_ps(), _mm256_setzero_ps()};
+}
+DD_SIMD_INLINE f32x16 set1(float x) {
+  const __m256 v = _mm256_set1_ps(x);
+  return {v, v};
+}
+DD_SIMD_INLINE f32x16 load(const float* p) {
+  return {_mm256_loadu_ps(p), _mm256_loadu_ps(p + 8)};
+}
+DD_SIMD_INLINE void store(float* p, f32x16 v) {
+  _mm256_storeu_ps(p, v.lo);
+  _mm256_storeu_ps(p + 8, v.hi);
+}
+DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
+  if (m == kAll) return load(p);
+  return {_mm256_maskload_ps(p, lane_words(m & 0xFFu)),
+          _mm256_maskload_ps(p + 8, lane_words(m >> 8))};
+}
+DD_SIMD_INLINE void store_masked(float* p, mask16 m, f32x16 v) {
+  if (m == kAll) return store(p, v);
+  _mm256_maskstore_ps(p, lane_words(m & 0xFFu), v.lo);
+  _mm256_maskstore_ps(p + 8, lane_words(m >> 8), v.hi);
+}
+DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
+  return {_mm256_blendv_ps(a.lo, b.lo, _mm256_castsi256_ps(lane_words(m & 0xFFu))),
+          _mm256_blendv_ps(a.hi, b.hi, _mm256_castsi256_ps(lane_words(m >> 8)))};
+}
+DD_SIMD_INLINE f32x16 add(f32x16 a, f32x16 b) {
+  return {_mm256_add_ps(a.lo, b.lo), _mm256_add_ps(a.hi, b.hi)};
+}
+DD_SIMD_INLINE f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
+#if defined(__FMA__)
+  return {_mm256_fmadd_ps(a.lo, b.lo, c.lo), _mm256_fmadd_ps(a.hi, b.hi, c.hi)};
+#else
+  return {_mm256_add_ps(_mm256_mul_ps(a.lo, b.lo), c.lo),
+          _mm256_add_ps(_mm256_mul_ps(a.hi, b.hi), c.hi)};
+#endif
+}
+// The even lanes of the 16 floats (a, b): a0 a2 a4 a6 b0 b2 b4 b6.
+DD_SIMD_INLINE __m256 even8(__m256 a, __m256 b) {
+  const __m256 s = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));  // a0 a2 b0 b2 | a4 a6 b4 b6
+  return _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)));
+}
+DD_SIMD_INLINE f32x16 even_lanes(f32x16 lo, f32x16 hi) {
+  return {even8(lo.lo, lo.hi), even8(hi.lo, hi.hi)};
+}
+DD_SIMD_INLINE f32x16 twice_low(f32x16 v) {
+  return {_mm256_permutevar8x32_ps(v.lo, _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3)),
+          _mm256_permutevar8x32_ps(v.lo, _mm256_setr_epi32(4, 4, 5, 5, 6, 6, 7, 7))};
+}
+DD_SIMD_INLINE f32x16 twice_high(f32x16 v) {
+  return {_mm256_permutevar8x32_ps(v.hi, _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3)),
+          _mm256_permutevar8x32_ps(v.hi, _mm256_setr_epi32(4, 4, 5, 5, 6, 6, 7, 7))};
+}
+
 #else
 
 typedef int32_t i32x16 __attribute__((vector_size(64)));
@@ -140,39 +216,6 @@ DD_SIMD_INLINE f32x16 load(const float* p) {
 DD_SIMD_INLINE void store(float* p, f32x16 v) {
   std::memcpy(p, &v, sizeof v);
 }
-#if defined(__AVX2__)
-// AVX2 selects lanes by a vector of all-ones or zero words, and its masked moves (VMASKMOVPS)
-// read and write only the selected lanes, as AVX-512's do; a 16-float vector is two halves.
-DD_SIMD_INLINE __m256i lane_words(unsigned m8) {
-  const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
-  return _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(static_cast<int>(m8)), bit), bit);
-}
-DD_SIMD_INLINE __m256 half(const f32x16& v, int h) {
-  __m256 x;
-  std::memcpy(&x, reinterpret_cast<const char*>(&v) + 32 * h, sizeof x);
-  return x;
-}
-DD_SIMD_INLINE f32x16 join(__m256 lo, __m256 hi) {
-  f32x16 v;
-  std::memcpy(&v, &lo, sizeof lo);
-  std::memcpy(reinterpret_cast<char*>(&v) + 32, &hi, sizeof hi);
-  return v;
-}
-DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
-  if (m == kAll) return load(p);
-  return join(_mm256_maskload_ps(p, lane_words(m & 0xFFu)),
-              _mm256_maskload_ps(p + 8, lane_words(m >> 8)));
-}
-DD_SIMD_INLINE void store_masked(float* p, mask16 m, f32x16 v) {
-  if (m == kAll) return store(p, v);
-  _mm256_maskstore_ps(p, lane_words(m & 0xFFu), half(v, 0));
-  _mm256_maskstore_ps(p + 8, lane_words(m >> 8), half(v, 1));
-}
-DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
-  return join(_mm256_blendv_ps(half(a, 0), half(b, 0), _mm256_castsi256_ps(lane_words(m & 0xFFu))),
-              _mm256_blendv_ps(half(a, 1), half(b, 1), _mm256_castsi256_ps(lane_words(m >> 8))));
-}
-#else
 DD_SIMD_INLINE f32x16 load_masked(mask16 m, const float* p) {
   if (m == kAll) return load(p);
   f32x16 v{};
@@ -190,17 +233,11 @@ DD_SIMD_INLINE f32x16 select(f32x16 a, mask16 m, f32x16 b) {
     if ((m >> i) & 1) a[i] = b[i];
   return a;
 }
-#endif
 DD_SIMD_INLINE f32x16 add(f32x16 a, f32x16 b) {
   return a + b;
 }
 DD_SIMD_INLINE f32x16 fmadd(f32x16 a, f32x16 b, f32x16 c) {
-#if defined(__AVX2__) && defined(__FMA__)
-  return join(_mm256_fmadd_ps(half(a, 0), half(b, 0), half(c, 0)),
-              _mm256_fmadd_ps(half(a, 1), half(b, 1), half(c, 1)));
-#else
   return a * b + c;
-#endif
 }
 DD_SIMD_INLINE f32x16 even_lanes(f32x16 lo, f32x16 hi) {
   return __builtin_shuffle(lo, hi,
@@ -213,6 +250,9 @@ DD_SIMD_INLINE f32x16 twice_high(f32x16 v) {
   return __builtin_shuffle(v, i32x16{8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15});
 }
 
+#endif
+
+#if !DD_SIMD_AVX512
 // Eight floats, for the portable GEMM micro-kernel (conv.cpp): one AVX2 register.
 typedef float f32x8 __attribute__((vector_size(32)));
 DD_SIMD_INLINE f32x8 set1x8(float x) {
