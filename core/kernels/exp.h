@@ -10,6 +10,10 @@
 // Measured against std::exp over [-87, 88]: at most 2 ulp (tests/core/test_exp.cpp).
 // Edges: NaN gives NaN, x > 88.72 gives +inf, x < -87.33 gives 0 (std::exp would give a
 // subnormal below 1.2e-38 there).
+// Every select between computed values is written as a bit blend (select_bits): from `c ? a : b`
+// GCC 12 moves the arithmetic of a and b under the condition and then, under the default
+// trapping math, will not vectorise the loop without AVX-512's masked operations (AVX2: ELU 15 ms
+// a step instead of 3). The values are the same either way.
 #pragma once
 
 #include <cmath>
@@ -17,6 +21,13 @@
 #include <limits>
 
 namespace dd {
+
+// c ? a : b, with both a and b computed (see above).
+inline float select_bits(bool c, float a, float b) {
+  const int32_t m = -static_cast<int32_t>(c);
+  return __builtin_bit_cast(
+      float, (__builtin_bit_cast(int32_t, a) & m) | (__builtin_bit_cast(int32_t, b) & ~m));
+}
 
 namespace exp_detail {
 
@@ -41,14 +52,14 @@ inline float round_small(float v) {
   return (v + kShifter) - kShifter;
 }
 inline float clamp_arg(float x) {  // a NaN passes through (both compares are false)
-  return x < kMinArg ? kMinArg : (x > kMaxArg ? kMaxArg : x);
+  return select_bits(x < kMinArg, kMinArg, select_bits(x > kMaxArg, kMaxArg, x));
 }
 
 // m * 2^n for n in [-126, 128]: n = 128 (x just below kMaxArg) is not a float's exponent, so a
 // positive n is applied as 2^(n-1) * 2.
 inline float scale_pow2(float m, float n) {
   const bool high = n > 0.f;
-  return m * pow2(high ? n - 1.f : n) * (high ? 2.f : 1.f);
+  return m * pow2(n - select_bits(high, 1.f, 0.f)) * select_bits(high, 2.f, 1.f);
 }
 
 // r + r^2 (1/2! + r/3! + ... + r^5/7!): exp(r) - 1 without the cancellation of subtracting 1.
@@ -70,9 +81,9 @@ inline float exp_f32(float x) {
   const float n = round_small(xc * kLog2e);
   const float r = (xc - n * kLn2Hi) - n * kLn2Lo;
   float y = scale_pow2(1.f + expm1_reduced(r), n);
-  y = x > kMaxArg ? std::numeric_limits<float>::infinity() : y;
-  y = x < kMinArg ? 0.f : y;
-  return x != x ? x : y;
+  y = select_bits(x > kMaxArg, std::numeric_limits<float>::infinity(), y);
+  y = select_bits(x < kMinArg, 0.f, y);
+  return select_bits(x != x, x, y);
 }
 
 // exp(x) - 1, accurate near 0 (where exp(x) - 1 in float loses the digits of x).
@@ -84,11 +95,12 @@ inline float expm1_f32(float x) {
   const float e = expm1_reduced(r);
   // 2^n e + (2^n - 1): 2^n - 1 is exact for the n that matter (|n| < 24), so only the one
   // rounding of the sum is left; (1 + e) 2^n - 1 would round 1 + e first and lose up to 3 ulp.
-  const float t = pow2(n < 127.f ? n : 127.f);
-  float y = n == 0.f ? e : (n < 128.f ? t * e + (t - 1.f) : scale_pow2(1.f + e, n) - 1.f);
-  y = x > kMaxArg ? std::numeric_limits<float>::infinity() : y;
-  y = x < kMinArg ? -1.f : y;
-  return x != x ? x : y;
+  const float t = pow2(select_bits(n < 127.f, n, 127.f));
+  const float scaled = t * e + (t - 1.f), large = scale_pow2(1.f + e, n) - 1.f;
+  float y = select_bits(n == 0.f, e, select_bits(n < 128.f, scaled, large));
+  y = select_bits(x > kMaxArg, std::numeric_limits<float>::infinity(), y);
+  y = select_bits(x < kMinArg, -1.f, y);
+  return select_bits(x != x, x, y);
 }
 
 }  // namespace dd

@@ -220,6 +220,9 @@ Tensor pow(const Tensor& a, float e) {
 namespace {
 
 // A unary op whose derivative is a function of the input x and output y: grad_in = g * dfdx(x, y).
+// A derivative that selects by a condition does so with select_bits (exp.h): from `c ? 1 : 0` GCC
+// moves the multiplication by g under the condition (g * 0 does not fold), and without AVX-512
+// the loop then stays scalar (ReLU's backward: 7.3 ms a step on AVX2).
 template <typename F, typename D>
 Tensor unary_op(const Tensor& a, F f, D dfdx, const char* name) {
   const profile::Scope profile_scope(name);
@@ -254,7 +257,8 @@ Tensor log(const Tensor& a) {
 Tensor abs(const Tensor& a) {
   return unary_op(
       a, [](float x) { return std::fabs(x); },
-      [](float x, float) { return x > 0.f ? 1.f : (x < 0.f ? -1.f : 0.f); }, "abs");
+      [](float x, float) { return select_bits(x > 0.f, 1.f, select_bits(x < 0.f, -1.f, 0.f)); },
+      "abs");
 }
 
 Tensor sqrt(const Tensor& a) {
@@ -266,26 +270,26 @@ Tensor clamp(const Tensor& a, float lo, float hi) {
   DD_CHECK(lo <= hi, "clamp: lo must be <= hi, got lo = ", lo, ", hi = ", hi);
   return unary_op(
       a, [lo, hi](float x) { return x < lo ? lo : (x > hi ? hi : x); },
-      [lo, hi](float x, float) { return (x > lo && x < hi) ? 1.f : 0.f; }, "clamp");
+      [lo, hi](float x, float) { return select_bits(x > lo && x < hi, 1.f, 0.f); }, "clamp");
 }
 
 Tensor relu(const Tensor& a) {
   // The backward reads the sign of the output only (as an in-place ReLU would allow).
   return unary_op(
       a, [](float x) { return x > 0.f ? x : 0.f; },
-      [](float, float y) { return y > 0.f ? 1.f : 0.f; }, "relu");
+      [](float, float y) { return select_bits(y > 0.f, 1.f, 0.f); }, "relu");
 }
 
 Tensor elu(const Tensor& a, float alpha) {
   return unary_op(
       a,
       [alpha](float x) {
-        // Computed for every x, then selected: with the call under the condition GCC 12 does
-        // not vectorise the loop (a tenth of the speed).
+        // Computed for every x, then selected by bits: with the call under the condition GCC 12
+        // does not vectorise the loop (a tenth of the speed; exp.h).
         const float negative = alpha * expm1_f32(x);
-        return x > 0.f ? x : negative;
+        return select_bits(x > 0.f, x, negative);
       },
-      [alpha](float x, float y) { return x > 0.f ? 1.f : y + alpha; }, "elu");
+      [alpha](float x, float y) { return select_bits(x > 0.f, 1.f, y + alpha); }, "elu");
 }
 
 Tensor sigmoid(const Tensor& a) {
