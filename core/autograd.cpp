@@ -73,11 +73,27 @@ void record(const char* name, Tensor& out, const std::vector<Tensor>& inputs, Ba
 
 namespace {
 
-void accumulate_into_leaf(TensorImpl& leaf, const Tensor& g) {
+// True if g is the only reference to its impl and its storage, which it covers exactly: nothing
+// else can see its values, so a leaf may keep it as its gradient instead of a copy.
+bool sole_owner(const Tensor& g) {
+  const std::shared_ptr<TensorImpl>& impl = g.impl_ptr();
+  return impl.use_count() == 1 && impl->storage.use_count() == 1 && !impl->grad_fn && !impl->grad &&
+         g.is_contiguous() && impl->offset == 0 && impl->storage->numel() == g.numel();
+}
+
+// g is taken by value so that the caller can move its last reference in: a weight's gradient,
+// made by the op's backward for this leaf alone, is then kept as it is rather than copied (the
+// copies of all the weights' gradients were 15 ms of the demo's step, docs/BENCHMARKS.md
+// section 8).
+void accumulate_into_leaf(TensorImpl& leaf, Tensor g) {
   DD_CHECK(g.shape() == leaf.shape, "backward: gradient of shape ", shape_str(g.shape()),
            " for a leaf of shape ", shape_str(leaf.shape));
   if (!leaf.grad) {
-    leaf.grad = g.contiguous().clone().impl_ptr();  // own copy: never alias another tensor
+    if (sole_owner(g)) {
+      leaf.grad = g.impl_ptr();
+    } else {
+      leaf.grad = g.contiguous().clone().impl_ptr();  // own copy: never alias another tensor
+    }
   } else {
     Tensor(leaf.grad).add_(g);
   }
@@ -153,7 +169,7 @@ void run_backward(const Tensor& root, const Tensor& gradient, bool retain_graph)
         Tensor& slot = grads[e.node.get()];
         slot = accumulate(slot, input_grads[i]);
       } else {
-        accumulate_into_leaf(*e.leaf, input_grads[i]);
+        accumulate_into_leaf(*e.leaf, std::move(input_grads[i]));
       }
     }
   }

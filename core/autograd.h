@@ -5,7 +5,9 @@
 // maps the gradient of the output to the gradients of the inputs. Whatever the closure captured
 // (saved tensors) is released once it has run, unless the graph is retained. backward() walks the
 // nodes in reverse topological order, sums the gradients that meet at one node or leaf, and
-// accumulates into the leaves' .grad() (so two backward calls add up).
+// accumulates into the leaves' .grad() (so two backward calls add up). A leaf's first gradient is
+// kept as it is when nothing else holds it (a weight's dW), and copied otherwise: a .grad never
+// aliases another tensor.
 //
 // Writing an op:
 //   Tensor out = ...;                         // computed by a raw kernel

@@ -47,6 +47,42 @@ TEST_CASE("every leaf gets a gradient of its own, never an alias", "[autograd]")
   CHECK(c.grad().to_vector() == std::vector<float>{10.f, 6.f, 6.f});
 }
 
+TEST_CASE("a leaf keeps a gradient nobody else holds and copies one that is shared", "[autograd]") {
+  // Two ops with the same forward (a copy of x) and backward value (2 g): "fresh" returns a tensor
+  // only the engine holds, which the leaf may keep as its .grad (no copy of a weight's gradient);
+  // "kept" returns one that the test still holds, which the leaf must copy.
+  Tensor x = Tensor::full({4}, 1.f).set_requires_grad();
+  const float* fresh_data = nullptr;
+  Tensor kept;
+  auto op = [&x](const char* name, BackwardFn backward) {
+    Tensor out = x.detach().clone();
+    record(name, out, {x}, std::move(backward));
+    return out;
+  };
+  Tensor y = op("fresh", [&fresh_data](const Tensor& g, const Needs&) {
+    Tensor d = mul(g, 2.f);
+    fresh_data = d.data();
+    return Grads{d};
+  });
+  sum(y).backward();
+  REQUIRE(fresh_data != nullptr);
+  CHECK(x.grad().data() == fresh_data);  // kept, not copied
+  CHECK(x.grad().to_vector() == std::vector<float>{2.f, 2.f, 2.f, 2.f});
+
+  x.zero_grad();
+  Tensor z = op("kept", [&kept](const Tensor& g, const Needs&) {
+    kept = mul(g, 2.f);
+    return Grads{kept};
+  });
+  sum(z).backward();
+  CHECK(x.grad().data() != kept.data());  // a copy
+  kept.data()[0] = 9.f;
+  CHECK(x.grad().to_vector() == std::vector<float>{2.f, 2.f, 2.f, 2.f});
+  // A kept gradient accumulates like any other.
+  sum(op("fresh", [](const Tensor& g, const Needs&) { return Grads{mul(g, 2.f)}; })).backward();
+  CHECK(x.grad().to_vector() == std::vector<float>{4.f, 4.f, 4.f, 4.f});
+}
+
 TEST_CASE("no-grad scope and detach cut the graph", "[autograd]") {
   Tensor x = Tensor::ones({3}).set_requires_grad();
   {
