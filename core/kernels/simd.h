@@ -46,7 +46,7 @@ using mask16 = __mmask16;
 #elif defined(__AVX2__)
 // Two AVX2 registers. (A GCC vector of 64 bytes is not kept in registers here: wherever it meets
 // an intrinsic it goes through the stack, 16 bytes at a time, which made im2col 2.4x slower
-// than with AVX-512 for the same bytes; measured, docs/BENCHMARKS.md section 7.)
+// than with AVX-512 for the same bytes; measured, docs/BENCHMARKS.md section 8.)
 struct f32x16 {
   __m256 lo, hi;
 };
