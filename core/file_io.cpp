@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -14,6 +15,9 @@
 namespace dd {
 
 std::string read_file(const std::string& path) {
+  std::error_code ec;
+  // A folder opens as a stream on Linux and reads as nothing: say what it is instead.
+  DD_CHECK(!std::filesystem::is_directory(path, ec), path, ": is a folder, not a file");
   std::ifstream in(path, std::ios::binary);
   DD_CHECK(in.good(), path, ": cannot open for reading (", std::strerror(errno), ")");
   std::ostringstream s;
@@ -56,6 +60,23 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
     ::fsync(dfd);
     ::close(dfd);
   }
+}
+
+void make_folder(const std::string& path) {
+  DD_CHECK(!path.empty(), "an empty path was given for a folder");
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) return;
+  DD_CHECK(!std::filesystem::exists(path, ec), path, ": exists and is not a folder");
+  std::filesystem::create_directories(path, ec);
+  DD_CHECK(!ec, path, ": cannot create the folder (", ec.message(), ")");
+}
+
+void append_file(const std::string& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::app);
+  DD_CHECK(out.good(), path, ": cannot open for appending (", std::strerror(errno), ")");
+  out << text;
+  out.flush();
+  DD_CHECK(out.good(), path, ": write error (", std::strerror(errno), ")");
 }
 
 }  // namespace dd

@@ -14,4 +14,12 @@ std::string read_file(const std::string& path);
 // leaves any previous version of the file untouched in that case.
 void write_file_atomic(const std::string& path, const std::string& bytes);
 
+// Creates the folder `path` and its parents unless they exist; throws dd::Error naming the path
+// when it is empty, names something that is not a folder, or cannot be created.
+void make_folder(const std::string& path);
+
+// Appends `text` to the file at `path` (created when missing); throws dd::Error naming the file
+// when it cannot be opened or written, e.g. on a full disk.
+void append_file(const std::string& path, const std::string& text);
+
 }  // namespace dd

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <functional>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 
@@ -30,8 +31,14 @@ Field field(T Config::*member) {
       DD_CHECK(v.is_string(), where, " must be a string, got ", v.dump());
     } else if constexpr (std::is_integral_v<T>) {
       DD_CHECK(v.is_number_integer(), where, " must be an integer, got ", v.dump());
+      // nlohmann keeps a non-negative integer as unsigned and a negative one as signed; read each
+      // as what it is, so that neither wraps around.
       if constexpr (std::is_unsigned_v<T>) {
-        DD_CHECK(v.get<int64_t>() >= 0, where, " must be >= 0, got ", v.dump());
+        DD_CHECK(v.is_number_unsigned(), where, " must be >= 0, got ", v.dump());
+      } else {
+        DD_CHECK(
+            !v.is_number_unsigned() || v.get<uint64_t>() <= uint64_t(std::numeric_limits<T>::max()),
+            where, " is too large, got ", v.dump());
       }
     } else {
       DD_CHECK(v.is_number(), where, " must be a number, got ", v.dump());
@@ -243,6 +250,7 @@ void validate(const Config& c) {
   DD_CHECK(c.val_samples >= 1, "config: 'val_samples' must be >= 1, got ", c.val_samples);
   DD_CHECK(c.log_every >= 1 && c.val_every >= 1 && c.checkpoint_every >= 1,
            "config: 'log_every', 'val_every' and 'checkpoint_every' must be >= 1");
+  DD_CHECK(!c.out_dir.empty(), "config: 'out_dir' must name a folder, got an empty string");
 }
 
 }  // namespace dd::dynamicdepth

@@ -39,6 +39,22 @@ Tensor zero_poses_to_identity(const Tensor& T, const Tensor& zero) {
   return add(mul(T, keep), mul(eye, sub(Tensor::ones({T.size(0), 1, 1}), keep)));
 }
 
+// The loss terms of scales 1, 2, 3, which the log leaves out (scale 0 stands for them there) but
+// the trainer checks, so that a NaN at a coarse scale is named by its own term.
+void add_coarse_scale_terms(StepResult& result, const std::string& net,
+                            const std::vector<ScaleLoss>& scales) {
+  for (size_t s = 1; s < scales.size(); ++s) {
+    const std::string at = " (scale " + std::to_string(s) + ")";
+    const ScaleLoss& l = scales[s];
+    if (l.reprojection.defined())
+      result.coarse_terms.emplace_back(net + "/reprojection" + at, l.reprojection);
+    if (l.consistency.defined())
+      result.coarse_terms.emplace_back(net + "/consistency" + at, l.consistency);
+    if (l.smoothness.defined())
+      result.coarse_terms.emplace_back(net + "/smoothness" + at, l.smoothness);
+  }
+}
+
 }  // namespace
 
 DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config(cfg) {
@@ -268,9 +284,11 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       Tensor consistency;
       if (c.manydepth_consistency) {
         consistency = manydepth_consistency_loss(depth, depth_prior[s], reliable);
+        if (s == 0) result.terms.emplace_back("multi/manydepth_consistency", consistency);
       }
       if (c.cycle_consistency && train_prior) {
         const Tensor l_c = cycle_consistency_loss(depth, depth_prior[s], mul(S_t, not_augmented));
+        if (s == 0) result.terms.emplace_back("multi/cycle", l_c);
         consistency = consistency.defined() ? add(consistency, l_c) : l_c;
       }
       multi_scales[s].consistency = consistency;
@@ -278,15 +296,17 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
     }
     Tensor multi_total = total_loss(multi_scales, float(c.smoothness_weight));
     result.terms.emplace_back("multi/reprojection", multi_scales[0].reprojection);
-    if (multi_scales[0].consistency.defined()) {
+    if (multi_scales[0].consistency.defined()) {  // the sum of the two above
       result.terms.emplace_back("multi/consistency", multi_scales[0].consistency);
     }
+    add_coarse_scale_terms(result, "multi", multi_scales);
     result.terms.emplace_back("multi/smoothness", multi_scales[0].smoothness);
     result.terms.emplace_back("multi/total", multi_total);
     result.total = multi_total;
   }
   if (train_prior) {
     Tensor prior_total = total_loss(prior_scales, float(c.smoothness_weight));
+    add_coarse_scale_terms(result, "prior", prior_scales);
     result.terms.emplace_back("prior/reprojection", prior_scales[0].reprojection);
     result.terms.emplace_back("prior/smoothness", prior_scales[0].smoothness);
     result.terms.emplace_back("prior/total", prior_total);

@@ -29,8 +29,9 @@ enum class Phase { Joint, PriorOnly, MultiFrame };
 
 struct StepResult {
   std::vector<std::pair<std::string, Tensor>> terms;  // named scalar terms, for logs and checks
-  Tensor total;                                       // what backward() starts from
-  Tensor depth_prior, depth;                          // [B, 1, H, W] at scale 0, detached
+  std::vector<std::pair<std::string, Tensor>> coarse_terms;  // scales 1-3: for checks only
+  Tensor total;                                              // what backward() starts from
+  Tensor depth_prior, depth;                                 // [B, 1, H, W] at scale 0, detached
 };
 
 struct Prediction {

@@ -80,7 +80,7 @@ void continue_log(const std::string& checkpoint, const std::string& out_dir, int
       continue;
     kept += line + "\n";
   }
-  fs::create_directories(out_dir);
+  make_folder(out_dir);
   write_file_atomic(out_dir + "/log.jsonl", kept);
 }
 
@@ -122,6 +122,20 @@ void check_finite(const std::string& what, float value, int64_t step) {
            "; the step was not applied and no checkpoint was written");
 }
 
+std::string split_list(const Config& c, const std::string& split) {
+  static const std::string placeholder = "{split}";
+  std::string list = c.split_file;
+  for (size_t at = list.find(placeholder); at != std::string::npos;
+       at = list.find(placeholder, at + split.size())) {
+    list.replace(at, placeholder.size(), split);
+  }
+  return list;
+}
+
+bool kitti_split_ignored(const Config& c) {
+  return c.dataset == "kitti" && c.split_file.find("{split}") == std::string::npos;
+}
+
 std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& split,
                                             bool training) {
   data::DatasetOptions base;
@@ -148,7 +162,7 @@ std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& 
     data::KittiOptions o;
     static_cast<data::DatasetOptions&>(o) = base;
     o.root = c.data_path;
-    o.split_file = c.split_file;
+    o.split_file = split_list(c, split);
     if (!c.gt_depth.empty()) {
       o.depth_source = data::KittiDepthSource::Png;
       o.png_depth_template = c.gt_depth;
@@ -159,7 +173,7 @@ std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& 
   static_cast<data::DatasetOptions&>(o) = base;
   o.root = c.data_path;
   o.split = split;
-  o.file_list = c.split_file;
+  o.file_list = split_list(c, split);
   return std::make_shared<data::CityscapesDataset>(o);
 }
 
@@ -194,6 +208,13 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
       config_.lr_gamma);
   train_set_ = open_dataset(config_, config_.split, true);
   val_set_ = open_dataset(config_, config_.val_split, false);
+  if (kitti_split_ignored(config_) && !options_.quiet) {
+    std::printf(
+        "[train] KITTI: validation reads the training frames (%s); a list per split is "
+        "split_file with {split}, e.g. splits/eigen_zhou/{split}_files.txt\n",
+        config_.split_file.empty() ? "every frame under data_path"
+                                   : ("split_file " + config_.split_file).c_str());
+  }
   DD_CHECK(train_set_->size() >= config_.batch_size, "train: the ", config_.split, " split of ",
            config_.data_path, " has ", train_set_->size(), " samples, fewer than a batch of ",
            config_.batch_size);
@@ -255,7 +276,7 @@ double Trainer::validate(int64_t step) {
                         {"a1", e.final_depth.all.a1},
                         {"prior_abs_rel", e.prior.all.abs_rel},
                         {"prior_abs_rel_dynamic", e.prior.dynamic.abs_rel}}}};
-  std::ofstream(config_.out_dir + "/log.jsonl", std::ios::app) << j.dump() << "\n";
+  append_file(config_.out_dir + "/log.jsonl", j.dump() + "\n");
   if (options_.on_validation) options_.on_validation(step, e.final_depth.all.abs_rel);
   return e.final_depth.all.abs_rel;
 }
@@ -302,12 +323,9 @@ void Trainer::write_curves() const {
 }
 
 TrainSummary Trainer::run() {
-  std::filesystem::create_directories(config_.out_dir);
+  make_folder(config_.out_dir);
   const std::string checkpoint = config_.out_dir + "/checkpoint.safetensors";
-  {
-    std::ofstream cfg(config_.out_dir + "/config.json");
-    cfg << config_to_json(config_) << "\n";
-  }
+  write_file_atomic(config_.out_dir + "/config.json", config_to_json(config_) + "\n");
   InterruptScope interrupt;
   data::LoaderOptions lo;
   lo.batch_size = config_.batch_size;
@@ -365,8 +383,19 @@ TrainSummary Trainer::run() {
         const ConvPrecisionGuard precision(conv_precision_);
         r = model_->training_step(batch, phase, gen_);
         times.lap(StepTimes::Forward);
-        for (const auto& [name, t] : r.terms)
-          check_finite("loss term '" + name + "'", t.item(), position_.step);
+        // The terms, those of the coarse scales, then the totals: the message names the first
+        // non-finite one in that order, the most particular term that is wrong.
+        const auto is_total = [](const std::string& name) {
+          return name.size() >= 5 && name.compare(name.size() - 5, 5, "total") == 0;
+        };
+        for (const bool totals : {false, true}) {
+          for (const auto& [name, t] : r.terms)
+            if (is_total(name) == totals)
+              check_finite("loss term '" + name + "'", t.item(), position_.step);
+          if (totals) continue;
+          for (const auto& [name, t] : r.coarse_terms)
+            check_finite("loss term '" + name + "'", t.item(), position_.step);
+        }
         times.lap(StepTimes::Checks);
         r.total.backward();
         times.lap(StepTimes::Backward);
@@ -413,7 +442,7 @@ TrainSummary Trainer::run() {
             {"samples_per_s", double(steps_this_run * config_.batch_size) / secs},
             {"ms_per_step", times.take()},
             {"loss", terms}};
-        std::ofstream(config_.out_dir + "/log.jsonl", std::ios::app) << j.dump() << "\n";
+        append_file(config_.out_dir + "/log.jsonl", j.dump() + "\n");
       }
       if (bar) {
         // Samples/s, the total and each net's photometric term (every term is in log.jsonl).

@@ -28,6 +28,15 @@ namespace dd::dynamicdepth {
 std::shared_ptr<data::Dataset> open_dataset(const Config& config, const std::string& split,
                                             bool training);
 
+// The frame list `split` reads on KITTI and Cityscapes: split_file with every "{split}" replaced
+// by the split's name (splits/eigen_zhou/{split}_files.txt), or split_file as it is, which then
+// lists the frames of every split. Empty: no list (every frame under the root).
+std::string split_list(const Config& config, const std::string& split);
+
+// True when `split` of a KITTI config reads the same frames whatever its name: KITTI has no split
+// folders, so without "{split}" in split_file the name selects nothing.
+bool kitti_split_ignored(const Config& config);
+
 struct TrainOptions {
   std::string resume;            // checkpoint to continue from ("" = start afresh)
   int64_t stop_after_steps = 0;  // stop (with a checkpoint) after this many steps in this call

@@ -16,6 +16,7 @@
 #include "core/file_io.h"
 #include "core/progress.h"
 #include "dynamicdepth/breakdown.h"
+#include "dynamicdepth/eval_panels.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/report.h"
 #include "dynamicdepth/synth/synth.h"
@@ -29,8 +30,9 @@ namespace {
 namespace fs = std::filesystem;
 using namespace dd::dynamicdepth;
 
-// Trains `config` into config.out_dir, resuming a checkpoint that stopped early.
-void train_or_resume(const Config& config, const char* what) {
+// Trains `config` into config.out_dir, resuming the checkpoint of an earlier run of the same
+// config (which may have finished: then nothing is trained).
+TrainSummary train_or_resume(const Config& config, const char* what) {
   const std::string ck = config.out_dir + "/checkpoint.safetensors";
   TrainOptions options;
   if (fs::exists(ck) && config_to_json(checkpoint_config(ck)) == config_to_json(config)) {
@@ -49,53 +51,53 @@ void train_or_resume(const Config& config, const char* what) {
   const TrainSummary s = trainer.run();
   std::printf("[demo] %s: %lld steps in %.0f s (%.2f samples/s)\n", what,
               static_cast<long long>(s.steps), s.seconds, s.samples_per_second);
-}
-
-// Panels (I_{t-1}, I^d_{t-1}, D^pr, D_t, error) for the first `count` samples evaluated.
-std::function<void(const data::Batch&, const Prediction&)> panel_writer(const std::string& dir,
-                                                                        const std::string& prefix,
-                                                                        int count,
-                                                                        const EvalOptions& eval) {
-  auto written = std::make_shared<int>(0);
-  return [=](const data::Batch& batch, const Prediction& p) {
-    for (int64_t b = 0; b < batch.size && *written < count; ++b) {
-      std::vector<Tile> tiles = {
-          {"I_{t-1}", image_to_bgr(batch.frames.select(0, b).select(0, 0))},
-          {p.used_domd ? "I^d_{t-1} (DOMD)" : "I_{t-1} (no masks: no DOMD)",
-           image_to_bgr(p.lookup.select(0, b))},
-          {"D^pr (depth prior)", colourise_depth(p.depth_prior.select(0, b))},
-          {"D_t (DynamicDepth)", colourise_depth(p.depth.select(0, b))}};
-      if (batch.depth_gt[b].defined()) {
-        const int64_t W = batch.frames.size(4), H = batch.frames.size(3);
-        tiles.push_back({"abs rel error of D_t (blue near, red far)",
-                         error_map(p.depth.select(0, b), batch.depth_gt[b], eval, {0.25, W, H})});
-      }
-      PanelOptions po;
-      po.columns = 1;
-      write_png(dir + "/" + prefix + "_" + std::to_string(*written) + ".png",
-                make_panel(tiles, po));
-      ++*written;
-    }
-  };
+  if (s.interrupted) {
+    std::printf(
+        "[demo] interrupted; the checkpoint %s is saved, and running the demo again "
+        "resumes from it\n",
+        s.checkpoint.c_str());
+  }
+  return s;
 }
 
 struct DemoArgs {
   std::string out = "outputs/demo", data = "data/synth", config = "configs/demo.json";
   std::string kitti = "../shared/data/kitti_tiny", kitti_copy = "data/kitti_tiny";
+  bool kitti_given = false;  // --kitti on the command line: its folder must exist
   int64_t kitti_steps = 60;
 };
+
+// The file in the copy of the KITTI frames that says where they were copied from, so that a
+// --kitti naming other frames replaces the copy instead of being ignored.
+constexpr const char* kCopiedFrom = "COPIED_FROM";
+
+std::string absolute_path(const std::string& p) {
+  return fs::absolute(p).lexically_normal().string();
+}
+
+// Copies the KITTI frames into a.kitti_copy unless it holds a copy of the same folder.
+void copy_kitti_frames(const DemoArgs& a) {
+  const fs::path marker = fs::path(a.kitti_copy) / kCopiedFrom;
+  if (fs::exists(a.kitti_copy) && !a.kitti_given) return;  // the copy serves without its source
+  DD_CHECK(fs::is_directory(a.kitti), a.kitti, " (", absolute_path(a.kitti),
+           "): the KITTI frames to fit are missing; the demo reads them from beside the "
+           "repository (run it from the repository's root) or from --kitti DIR");
+  if (fs::exists(a.kitti_copy)) {
+    if (fs::exists(marker) && read_file(marker.string()) == absolute_path(a.kitti) + "\n") return;
+    std::printf("[demo] %s holds other KITTI frames than --kitti %s: copying them again\n",
+                a.kitti_copy.c_str(), a.kitti.c_str());
+    fs::remove_all(a.kitti_copy);
+  }
+  // data/ exists only once the demo rendered into it; with --data elsewhere it may not.
+  fs::create_directories(fs::path(a.kitti_copy).parent_path());
+  fs::copy(a.kitti, a.kitti_copy, fs::copy_options::recursive);
+  write_file_atomic(marker.string(), absolute_path(a.kitti) + "\n");
+}
 
 // The KITTI fit's config, from the synthetic training's: the seven frames copied (with their
 // licence) into kitti_copy unless they are there, opened once to find how many can be targets.
 Config kitti_fit_config(const DemoArgs& a, const Config& config, const std::string& checkpoint) {
-  if (!fs::exists(a.kitti_copy)) {
-    DD_CHECK(fs::exists(a.kitti), a.kitti, " (", fs::absolute(a.kitti).lexically_normal().string(),
-             "): the KITTI frames to fit are missing; the demo reads them from beside the "
-             "repository (run it from the repository's root) or from --kitti DIR");
-    // data/ exists only once the demo rendered into it; with --data elsewhere it may not.
-    fs::create_directories(fs::path(a.kitti_copy).parent_path());
-    fs::copy(a.kitti, a.kitti_copy, fs::copy_options::recursive);
-  }
+  copy_kitti_frames(a);
   Config kc = config;
   kc.dataset = "kitti";
   kc.data_path = a.kitti_copy;
@@ -112,6 +114,7 @@ Config kitti_fit_config(const DemoArgs& a, const Config& config, const std::stri
   kc.val_split = "all";
   kc.val_samples = 8;
   kc.checkpoint_every = kc.max_steps;
+  validate(kc);  // now, not after the synthetic training
   return kc;
 }
 
@@ -123,11 +126,14 @@ Command add_demo(CLI::App& app) {
   app.add_option("--data", a->data, "synthetic data set (rendered when missing)")
       ->capture_default_str();
   app.add_option("--config", a->config, "training config")->capture_default_str();
-  app.add_option("--kitti", a->kitti, "the KITTI frames to fit (kitti_tiny layout)")
-      ->capture_default_str();
+  CLI::Option* kitti =
+      app.add_option("--kitti", a->kitti, "the KITTI frames to fit (kitti_tiny layout)")
+          ->capture_default_str();
   app.add_option("--kitti-steps", a->kitti_steps, "fitting steps on the KITTI frames")
-      ->capture_default_str();
-  return [a]() {
+      ->capture_default_str()
+      ->check(at_least(1));
+  return [a, kitti]() {
+    a->kitti_given = kitti->count() > 0;
     const auto start = std::chrono::steady_clock::now();
     // 0. What the demo needs from outside, checked before twenty minutes of rendering and training
     //    rather than after them: the training config and the KITTI frames to fit (copied now).
@@ -139,6 +145,8 @@ Command add_demo(CLI::App& app) {
     fs::create_directories(a->out + "/panels");
 
     // 1. The synthetic street.
+    std::vector<std::string> reused;  // what an earlier run made and this one kept
+    if (fs::exists(a->data + "/manifest.json")) reused.push_back("synthetic data " + a->data);
     if (!fs::exists(a->data + "/manifest.json")) {
       synth::SynthOptions so;
       so.out_dir = a->data;
@@ -152,7 +160,9 @@ Command add_demo(CLI::App& app) {
     }
 
     // 2. Training on it.
-    train_or_resume(config, "synthetic training");
+    const TrainSummary synth_run = train_or_resume(config, "synthetic training");
+    if (synth_run.interrupted) return 130;  // the shell's status for a program stopped by SIGINT
+    if (synth_run.steps == 0) reused.push_back("the finished training in " + config.out_dir);
 
     // 3. The synthetic test split.
     Generator gen(0);
@@ -174,7 +184,9 @@ Command add_demo(CLI::App& app) {
     const auto synth_rows = standard_rows(se.final_depth, se.prior, se.baseline);
 
     // 4. The real KITTI frames (copied in step 0), fitted without their depth.
-    train_or_resume(kc, "KITTI fitting (no depth used)");
+    const TrainSummary kitti_run = train_or_resume(kc, "KITTI fitting (no depth used)");
+    if (kitti_run.interrupted) return 130;
+    if (kitti_run.steps == 0) reused.push_back("the finished KITTI fit in " + kc.out_dir);
     DynamicDepthModel kmodel(kc, gen);
     load_model_weights(kc.out_dir + "/checkpoint.safetensors", kmodel);
     const auto kitti_set = open_dataset(kc, "all", false);
@@ -193,7 +205,8 @@ Command add_demo(CLI::App& app) {
     j["kitti_baseline_abs_rel"] = ke.baseline.all.abs_rel;
     j["kitti"] = nlohmann::ordered_json::parse(report_json(kitti_rows));
     j["breakdown"] = nlohmann::ordered_json::parse(breakdown.json());
-    j["seconds"] = seconds;
+    j["seconds"] = seconds;  // of this call: a rerun that reuses its earlier work is quick
+    j["reused"] = reused;
     j["config"] = nlohmann::ordered_json::parse(config_to_json(config));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
     const std::string tables =

@@ -12,6 +12,7 @@
 #include "core/file_io.h"
 #include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/checkpoint.h"
+#include "dynamicdepth/eval_panels.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/report.h"
 #include "dynamicdepth/trainer.h"
@@ -36,6 +37,7 @@ Command add_eval(CLI::App& app) {
     std::string checkpoint, out = "outputs/eval", split = "test", protocol = "auto";
     std::vector<std::string> set;
     int64_t max_samples = 1000000;
+    int panels = 4;
     bool breakdown = false, by_column = false;
   };
   auto a = std::make_shared<Args>();
@@ -47,7 +49,9 @@ Command add_eval(CLI::App& app) {
                  "crop and depth cap: auto (by data set), kitti (Garg crop), cityscapes, none")
       ->capture_default_str()
       ->check(CLI::IsMember({"auto", "kitti", "cityscapes", "none"}));
-  app.add_option("--max-samples", a->max_samples, "evaluate at most this many samples");
+  app.add_option("--max-samples", a->max_samples, "evaluate at most this many samples")
+      ->capture_default_str()
+      ->check(at_least(1));
   app.add_flag("--breakdown", a->breakdown,
                "also Abs Rel by true-depth range, by band of image columns (left 30 %, middle, "
                "right 30 %) and static / dynamic pixels, the dynamic ones split into "
@@ -55,7 +59,13 @@ Command add_eval(CLI::App& app) {
   app.add_flag("--by-column", a->by_column,
                "with --breakdown: the same rows within each band of columns (left 30 %, middle "
                "40 %, right 30 %), each image still median-scaled over all its pixels");
-  app.add_option("--out", a->out, "folder for metrics.json and tables.md")->capture_default_str();
+  app.add_option("--panels", a->panels,
+                 "pictures of the first N samples in OUT/panels (I_{t-1}, I^d_{t-1}, D^pr, D_t "
+                 "and the error map)")
+      ->capture_default_str()
+      ->check(at_least(0));
+  app.add_option("--out", a->out, "folder for metrics.json, tables.md and panels/")
+      ->capture_default_str();
   return [a]() {
     DD_CHECK(!a->by_column || a->breakdown, "eval: --by-column needs --breakdown");
     dynamicdepth::Config config = dynamicdepth::checkpoint_config(a->checkpoint);
@@ -64,6 +74,16 @@ Command add_eval(CLI::App& app) {
     dynamicdepth::DynamicDepthModel model(config, gen);
     dynamicdepth::load_model_weights(a->checkpoint, model);
     const auto dataset = dynamicdepth::open_dataset(config, a->split, false);
+    const std::string frames = config.dataset == "synth"
+                                   ? config.data_path + " split " + a->split
+                                   : dynamicdepth::split_list(config, a->split);
+    if (dynamicdepth::kitti_split_ignored(config)) {
+      std::printf(
+          "eval: KITTI has no split folders and split_file has no {split}, so --split %s "
+          "selects nothing: evaluating %s\n",
+          a->split.c_str(),
+          frames.empty() ? "every frame under data_path" : ("the frames of " + frames).c_str());
+    }
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
     // Optional: where the error is (breakdown.h), from the same predictions as the tables.
@@ -71,19 +91,23 @@ Command add_eval(CLI::App& app) {
     std::vector<dynamicdepth::ModelBreakdown> bands =
         a->by_column ? dynamicdepth::column_band_breakdowns(eo)
                      : std::vector<dynamicdepth::ModelBreakdown>{};
-    std::function<void(const data::Batch&, const dynamicdepth::Prediction&)> on_batch;
-    if (a->breakdown) {
-      on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
-        breakdown.add_batch(batch, p.depth, p.depth_prior);
-        for (auto& band : bands) band.add_batch(batch, p.depth, p.depth_prior);
-      };
-    }
+    std::filesystem::create_directories(a->out + "/panels");
+    const auto panels = dynamicdepth::panel_writer(a->out + "/panels", a->split, a->panels, eo);
+    const auto on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
+      panels(batch, p);
+      if (!a->breakdown) return;
+      breakdown.add_batch(batch, p.depth, p.depth_prior);
+      for (auto& band : bands) band.add_batch(batch, p.depth, p.depth_prior);
+    };
     const dynamicdepth::ModelEvaluation e = dynamicdepth::evaluate_model(
         model, *dataset, eo, a->max_samples, config.batch_size, true, on_batch);
+    // An all-zero table would read as a perfect score.
+    DD_CHECK(e.final_depth.images > 0, "eval: none of the ", e.samples, " samples of ",
+             frames.empty() ? config.data_path : frames,
+             " has a valid ground-truth pixel; nothing to score");
     const auto rows = dynamicdepth::standard_rows(e.final_depth, e.prior, e.baseline);
     std::string text = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Text);
     std::string markdown = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
-    std::filesystem::create_directories(a->out);
     if (a->breakdown) {
       std::vector<dynamicdepth::NamedBreakdown> sets = breakdown.sets();
       text += "\n" + breakdown.tables(dynamicdepth::TableFormat::Text);
@@ -111,10 +135,13 @@ Command add_eval(CLI::App& app) {
     j["dynamic_masks"] = masks;
     j["checkpoint"] = a->checkpoint;
     j["split"] = a->split;
+    j["frames"] = frames.empty() ? "every frame under " + config.data_path : frames;
+    j["protocol"] = a->protocol == "auto" ? config.dataset + " (auto)" : a->protocol;
+    j["max_samples"] = a->max_samples;
     j["config"] = nlohmann::ordered_json::parse(dynamicdepth::config_to_json(config));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
     write_file_atomic(a->out + "/tables.md", markdown);
-    std::printf("%lld samples in %.1f s; results in %s/metrics.json and tables.md\n",
+    std::printf("%lld samples in %.1f s; results in %s/metrics.json, tables.md and panels/\n",
                 static_cast<long long>(e.samples), e.seconds, a->out.c_str());
     return 0;
   };

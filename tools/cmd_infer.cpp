@@ -14,6 +14,7 @@
 
 #include "core/file_io.h"
 #include "core/ops.h"
+#include "core/progress.h"
 #include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/data/image_io.h"
 #include "dynamicdepth/model.h"
@@ -27,7 +28,9 @@ namespace {
 namespace fs = std::filesystem;
 
 // Normalised intrinsics from a JSON file: either a 3x3 matrix of normalised values (ManyDepth's
-// test_sequence_intrinsics.json) or {"fx", "cx", "fy", "cy"}.
+// test_sequence_intrinsics.json) or {"fx", "cx", "fy", "cy"}. Normalised means divided by the
+// image's width (fx, cx) and height (fy, cy): a matrix in pixels is refused, since it would be
+// read as a focal length hundreds of times too long and give a silently wrong point cloud.
 geometry::Intrinsics read_intrinsics(const std::string& path) {
   nlohmann::json j;
   try {
@@ -35,21 +38,32 @@ geometry::Intrinsics read_intrinsics(const std::string& path) {
   } catch (const nlohmann::json::exception& e) {
     throw_error(path, ": bad JSON: ", e.what());
   }
+  const auto number = [&](const nlohmann::json& v, const std::string& what) {
+    DD_CHECK(v.is_number(), path, ": intrinsics: ", what, " must be a number, got ", v.dump());
+    return v.get<double>();
+  };
   geometry::Intrinsics k;
   if (j.is_array()) {
-    DD_CHECK(j.size() == 3 && j[0].size() == 3 && j[1].size() == 3, path,
-             ": intrinsics must be a 3x3 matrix of normalised values");
-    k = {j[0][0].get<double>(), j[0][2].get<double>(), j[1][1].get<double>(),
-         j[1][2].get<double>()};
+    DD_CHECK(
+        j.size() == 3 && j[0].is_array() && j[0].size() == 3 && j[1].is_array() && j[1].size() == 3,
+        path, ": intrinsics must be a 3x3 matrix of normalised values");
+    k = {number(j[0][0], "[0][0] (fx)"), number(j[0][2], "[0][2] (cx)"),
+         number(j[1][1], "[1][1] (fy)"), number(j[1][2], "[1][2] (cy)")};
   } else {
+    DD_CHECK(j.is_object(), path, ": intrinsics must be a 3x3 matrix or {fx, cx, fy, cy}");
     for (const char* key : {"fx", "cx", "fy", "cy"}) {
-      DD_CHECK(j.contains(key) && j[key].is_number(), path, ": intrinsics need a number '", key,
-               "'");
+      DD_CHECK(j.contains(key), path, ": intrinsics need a number '", key, "'");
     }
-    k = {j["fx"].get<double>(), j["cx"].get<double>(), j["fy"].get<double>(),
-         j["cy"].get<double>()};
+    k = {number(j["fx"], "fx"), number(j["cx"], "cx"), number(j["fy"], "fy"),
+         number(j["cy"], "cy")};
   }
   DD_CHECK(k.fx > 0 && k.fy > 0, path, ": fx and fy must be positive");
+  // A normalised focal length of 10 is a field of view of 5.7 degrees; a principal point outside
+  // the image is not a camera's. Values beyond these are pixels, not fractions of the image.
+  DD_CHECK(k.fx < 10 && k.fy < 10 && k.cx > 0 && k.cx < 1 && k.cy > 0 && k.cy < 1, path,
+           ": intrinsics must be normalised (fx and cx divided by the image width, fy and cy by "
+           "its height: fx, fy < 10 and 0 < cx, cy < 1), got fx ",
+           k.fx, " cx ", k.cx, " fy ", k.fy, " cy ", k.cy);
   return k;
 }
 
@@ -91,7 +105,9 @@ Command add_infer(CLI::App& app) {
   app.add_option("--intrinsics", a->intrinsics,
                  "JSON of normalised intrinsics (3x3 or fx, cx, fy, cy); default KITTI-like");
   app.add_option("--gt", a->gt, "folder of 16-bit ground-truth depth PNGs (NAME.png) for errors");
-  app.add_option("--max-frames", a->max_frames, "stop after this many target frames (0 = all)");
+  app.add_option("--max-frames", a->max_frames, "stop after this many target frames (0 = all)")
+      ->capture_default_str()
+      ->check(at_least(0));
   app.add_option("--out", a->out, "output folder")->capture_default_str();
   app.add_option("--conv-precision", a->conv_precision,
                  "fp32, or bf16: bfloat16 products in the convolutions (CPUs with AVX512-BF16; "
@@ -114,7 +130,8 @@ Command add_infer(CLI::App& app) {
                                          ? geometry::Intrinsics{0.58, 0.5, 1.92, 0.5}
                                          : read_intrinsics(a->intrinsics);
     const int64_t W = config.width, H = config.height;
-    fs::create_directories(a->out);
+    DD_CHECK(a->gt.empty() || fs::is_directory(a->gt), a->gt, ": --gt must be a folder");
+    make_folder(a->out);
 
     // The frames, as (name, image) in order; masks by name when a folder is given.
     std::vector<std::string> paths = a->pair;
@@ -176,8 +193,16 @@ Command add_infer(CLI::App& app) {
     Frame prev, cur;
     DD_CHECK(next_frame(prev), "ddepth infer: no frames to read");
     bool said_no_masks = false;
-    int64_t done = 0;
+    int64_t done = 0, without_gt = 0;
+    std::string first_without_gt;
     double seconds = 0;
+    // Target frames: all but the first; a video's count is OpenCV's estimate (0: unknown).
+    int64_t targets = video.isOpened()
+                          ? std::max<int64_t>(0, int64_t(video.get(cv::CAP_PROP_FRAME_COUNT)) - 1)
+                          : int64_t(paths.size()) - 1;
+    if (a->max_frames > 0) targets = targets > 0 ? std::min(targets, a->max_frames) : a->max_frames;
+    std::unique_ptr<ProgressBar> bar;
+    if (targets > 0) bar = std::make_unique<ProgressBar>("infer", targets, "frame");
     while ((a->max_frames == 0 || done < a->max_frames) && next_frame(cur)) {
       const Tensor I_prev = to_tensor(prev.bgr, W, H), I_t = to_tensor(cur.bgr, W, H);
       const bool masks = !prev.mask.empty() && !cur.mask.empty();
@@ -212,6 +237,8 @@ Command add_infer(CLI::App& app) {
           tiles.push_back(
               {"abs rel error", dynamicdepth::error_map(depth, dynamicdepth::read_depth_png16(gp),
                                                         {}, {0.25, W, H})});
+        } else if (without_gt++ == 0) {
+          first_without_gt = gp;
         }
       }
       dynamicdepth::PanelOptions po;
@@ -219,6 +246,15 @@ Command add_infer(CLI::App& app) {
       dynamicdepth::write_png(stem + "_panel.png", dynamicdepth::make_panel(tiles, po));
       std::swap(prev, cur);
       ++done;
+      if (bar) bar->update(done);
+    }
+    if (bar) bar->finish();
+    if (without_gt > 0) {
+      std::fprintf(stderr,
+                   "ddepth infer: %lld of %lld frames have no ground truth in %s (the first: %s); "
+                   "their panels have no error map\n",
+                   static_cast<long long>(without_gt), static_cast<long long>(done), a->gt.c_str(),
+                   first_without_gt.c_str());
     }
     std::printf(
         "%lld frames at %lldx%lld: %.2f frames/s (network and DOMD, no I/O, %s convolutions); "

@@ -53,7 +53,9 @@ Command add_train(CLI::App& app) {
                 s.interrupted ? "interrupted" : "done", static_cast<long long>(s.steps), s.seconds,
                 s.samples_per_second, s.checkpoint.c_str());
     if (!s.profile.empty()) std::printf("profile of the steps: %s\n", s.profile.c_str());
-    return 0;
+    if (!s.interrupted) return 0;
+    std::printf("continue it with: ddepth train --resume %s\n", s.checkpoint.c_str());
+    return 130;  // the shell's status for a program stopped by SIGINT
   };
 }
 

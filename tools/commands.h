@@ -3,7 +3,9 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <cstdint>
 #include <functional>
+#include <string>
 
 namespace dd::tools {
 
@@ -14,5 +16,18 @@ Command add_train(CLI::App& app);
 Command add_eval(CLI::App& app);
 Command add_infer(CLI::App& app);
 Command add_demo(CLI::App& app);
+
+// A CLI11 check that an integer option is at least `lowest`, with a message that says so
+// ("must be >= 1, got 0") rather than CLI11's range of doubles.
+inline CLI::Validator at_least(int64_t lowest) {
+  return CLI::Validator(
+      [lowest](std::string& value) -> std::string {
+        int64_t v = 0;
+        if (!CLI::detail::lexical_cast(value, v)) return "must be an integer, got " + value;
+        if (v < lowest) return "must be >= " + std::to_string(lowest) + ", got " + value;
+        return "";
+      },
+      "INT>=" + std::to_string(lowest));
+}
 
 }  // namespace dd::tools
