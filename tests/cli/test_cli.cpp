@@ -265,7 +265,19 @@ TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tab
   // metrics.json says what produced it; the dynamic objects are the renderer's classes.
   CHECK(m["dynamic_masks"] == "semantic classes");
   CHECK(m["split"] == "test");
+  CHECK(m["frames"] == t.data.string() + " split test");
+  CHECK(m["protocol"] == "synth (auto)");
+  CHECK(m["max_samples"] == 1000000);
   CHECK(m["config"]["width"] == 64);
+  // Pictures next to the numbers: --panels' default 4, one per sample of the 4.
+  CHECK(count_files(t.dir.path() / "ev/panels", ".png") == 4);
+  CHECK(fs::exists(t.dir.path() / "ev/panels/test_3.png"));
+  // No sample would print an all-zero table that reads as a perfect score: refused.
+  const Run none = ddepth("eval --checkpoint run/checkpoint.safetensors --max-samples 0 --out ev0",
+                          t.dir.path());
+  CHECK(none.status != 0);
+  CHECK(says(none, "--max-samples: must be >= 1, got 0"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "ev0"));
   // A protocol that does not exist is refused, not read as "none".
   const Run bad = ddepth("eval --checkpoint run/checkpoint.safetensors --protocol garg --out ev2",
                          t.dir.path());
@@ -445,6 +457,47 @@ TEST_CASE("ddepth infer refuses missing, truncated and corrupt inputs with the f
   const Run folder = ddepth("infer --checkpoint run/checkpoint.safetensors --folder synth", d);
   CHECK(folder.status == 1);
   CHECK(says(folder, "synth: needs at least two frames, found 0"));
+
+  // Options that would otherwise give a silently wrong or empty result.
+  const std::string pair =
+      "infer --checkpoint run/checkpoint.safetensors --pair " + frame + " " + frame + " --out inf ";
+  const Run gt = ddepth(pair + "--gt no_gt_here", d);
+  CHECK(gt.status == 1);
+  CHECK(says(gt, "no_gt_here: --gt must be a folder"));
+  // KITTI's 3x3 matrix in pixels (fx 721.5 for a 1242-pixel-wide image) is not normalised.
+  dd_test::write_text(d / "pixels.json", "[[721.5, 0, 609.6], [0, 721.5, 172.9], [0, 0, 1]]");
+  const Run pixels = ddepth(pair + "--intrinsics pixels.json", d);
+  CHECK(pixels.status == 1);
+  CHECK(says(pixels, "pixels.json: intrinsics must be normalised"));
+  dd_test::write_text(d / "text.json", R"({"fx": "0.58", "cx": 0.5, "fy": 1.92, "cy": 0.5})");
+  const Run text = ddepth(pair + "--intrinsics text.json", d);
+  CHECK(text.status == 1);
+  CHECK(says(text, "text.json: intrinsics: fx must be a number, got \"0.58\""));
+  const Run frames = ddepth(pair + "--max-frames -1", d);
+  CHECK(frames.status != 0);
+  CHECK(says(frames, "--max-frames: must be >= 0, got -1"));
+  dd_test::write_text(d / "a_file", "");
+  const Run out = ddepth("infer --checkpoint run/checkpoint.safetensors --pair " + frame + " " +
+                             frame + " --out a_file",
+                         d);
+  CHECK(out.status == 1);
+  CHECK(says(out, "a_file: exists and is not a folder"));
+  const Run ck_folder = ddepth("infer --checkpoint run --pair " + frame + " " + frame, d);
+  CHECK(ck_folder.status == 1);
+  CHECK(says(ck_folder, "run: is a folder, not a file"));
+}
+
+TEST_CASE("ddepth infer says once which frames have no ground truth", "[cli]") {
+  TinyRun t;
+  REQUIRE(t.train("run").status == 0);
+  // An empty --gt folder: the 4 panels have no error map, and the program says so once.
+  fs::create_directories(t.dir.path() / "gt");
+  const Run r = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder synth/seq_004/rgb --gt gt --out inf",
+      t.dir.path());
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  CHECK(says(r, "4 of 4 frames have no ground truth in gt (the first: gt/000001.png)"));
 }
 
 TEST_CASE("ddepth train --profile writes where the steps' time went", "[cli]") {
@@ -510,6 +563,33 @@ TEST_CASE("ddepth infer refuses frames and masks whose sizes do not match", "[cl
   CHECK(says(gap, "no mask small_masks/000001.png: DOMD is skipped where a mask is missing"));
 }
 
+TEST_CASE("ddepth train stopped by Ctrl-C saves a checkpoint and exits with status 130", "[cli]") {
+  TinyRun t;
+  // A run far longer than the test: SIGINT as soon as its first step is logged. A watchdog
+  // kills it after 120 s, so a program that ignored SIGINT fails the test instead of hanging it.
+  const std::string command =
+      "'" DD_DDEPTH
+      "' train --quiet --config tiny.json --set out_dir=run "
+      "--set max_steps=100000 --set val_every=100000 > out.txt 2>&1 & pid=$!; "
+      "(sleep 120; kill -KILL $pid) >/dev/null 2>&1 & watchdog=$!; "
+      "n=0; while [ ! -s run/log.jsonl ] && [ $n -lt 1200 ]; do sleep 0.05; n=$((n+1)); done; "
+      "kill -INT $pid; wait $pid; status=$?; kill $watchdog 2>/dev/null; echo status $status";
+  // cd first, on its own: "cd D && p &" would put the cd in the background job as well.
+  FILE* pipe = popen(("cd '" + t.dir.path().string() + "' || exit 1; " + command).c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  std::array<char, 256> buf{};
+  std::string said;
+  for (size_t n; (n = fread(buf.data(), 1, buf.size(), pipe)) > 0;) said.append(buf.data(), n);
+  pclose(pipe);
+  const std::string out = dd_test::read_all(t.dir.path() / "out.txt");
+  INFO(out);
+  CHECK(said == "status 130\n");
+  CHECK(out.find("interrupted after") != std::string::npos);
+  CHECK(out.find("continue it with: ddepth train --resume run/checkpoint.safetensors") !=
+        std::string::npos);
+  CHECK(fs::exists(t.dir.path() / "run/checkpoint.safetensors"));
+}
+
 TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
   TempDir dir;
   // One default of each, as CLI11 prints it (NAME TEXT=default); train's keys have theirs in the
@@ -549,6 +629,32 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   CHECK(fs::exists(t.dir.path() / "data/kitti_tiny"));
   CHECK(fs::exists(t.dir.path() / "out/tables.md"));
   CHECK(count_files(t.dir.path() / "out/panels", ".png") > 0);
+  // TinyRun rendered the data; the training and the fit ran now.
+  REQUIRE(m["reused"].size() == 1);
+  CHECK(m["reused"][0] == "synthetic data synth");
+  // The fit trains and validates on the same frames, and says so.
+  CHECK(says(r, "KITTI: validation reads the training frames"));
+  // KITTI has no split folders: eval says that its split name selects nothing.
+  const Run ke =
+      ddepth("eval --checkpoint out/kitti_fit/checkpoint.safetensors --out ke", t.dir.path());
+  INFO(ke.output);
+  REQUIRE(ke.status == 0);
+  CHECK(says(ke, "--split test selects nothing: evaluating every frame under data_path"));
+
+  // Run again with the same config: everything is reused, and metrics.json says what.
+  const Run same = ddepth("demo --data synth --config tiny.json --kitti '" DD_TEST_DATA_DIR
+                          "/kitti_raw' --kitti-steps 1 --out out",
+                          t.dir.path());
+  INFO(same.output);
+  REQUIRE(same.status == 0);
+  const auto m2 = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
+  CHECK(m2["reused"].size() == 3);  // the data, the training and the fit
+  CHECK(m2["final"]["abs_rel"] == m["final"]["abs_rel"]);
+  // A --kitti that names no folder is refused even though a copy exists (it used to be ignored).
+  const Run gone =
+      ddepth("demo --data synth --config tiny.json --kitti nowhere --out out", t.dir.path());
+  CHECK(gone.status != 0);
+  CHECK(says(gone, "the KITTI frames to fit are missing"));
 
   // Run again with another config: the earlier training is kept, one generation back.
   const std::string first = dd_test::read_all(t.dir.path() / "out/train/checkpoint.safetensors");
@@ -586,4 +692,11 @@ TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") 
   CHECK(says(c, "missing.json"));
   CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
   CHECK_FALSE(fs::exists(t.dir.path() / "data/kitti_tiny"));
+  // No fitting steps: refused at once, not after the training with keys the user never set.
+  const Run k = ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR
+                       "/kitti_raw' --kitti-steps 0 --out out",
+                       t.dir.path());
+  CHECK(k.status != 0);
+  CHECK(says(k, "--kitti-steps: must be >= 1, got 0"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
 }

@@ -55,6 +55,15 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(
       apply_overrides(c, {"multi_reprojection=reliable", "manydepth_consistency=false"}),
       Catch::Contains("needs 'manydepth_consistency'"));
+  CHECK_THROWS_WITH(apply_overrides(c, {"out_dir="}),
+                    Catch::Contains("'out_dir' must name a folder, got an empty string"));
+  // Integers are read as what JSON holds: the largest uint64 is a seed, not -1 refused as
+  // negative; an integer beyond int64 is refused for a signed key instead of wrapping to -1.
+  apply_overrides(c, {"seed=18446744073709551615"});
+  CHECK(c.seed == 18446744073709551615ull);
+  CHECK_THROWS_WITH(apply_overrides(c, {"seed=-1"}), Catch::Contains("'seed' must be >= 0"));
+  CHECK_THROWS_WITH(apply_overrides(c, {"max_steps=18446744073709551615"}),
+                    Catch::Contains("'max_steps' is too large, got 18446744073709551615"));
 }
 
 TEST_CASE("a resume may lengthen the schedule but not change the training", "[config]") {

@@ -349,6 +349,37 @@ TEST_CASE("photometric_scales per_scale changes the coarse scales' loss and not 
   CHECK(per.at("multi/total") != full.at("multi/total"));
 }
 
+TEST_CASE("the two consistency terms are logged apart and the coarse scales are checked",
+          "[trainer]") {
+  // multi/consistency is L_c (Eq. 6) plus ManyDepth's term at scale 0; each is logged under its
+  // own name too, and each switch removes its own. Scales 1-3 are not logged but are checked
+  // for NaN under names that say their scale: 3 nets' worth of reprojection, consistency (multi
+  // only) and smoothness.
+  Config c = tiny_config("unused");
+  c.batch_size = 2;
+  const data::Batch batch = first_training_batch(c);
+  const auto both = step_terms(c, batch);
+  CHECK(both.at("multi/consistency") ==
+        Approx(both.at("multi/cycle") + both.at("multi/manydepth_consistency")).epsilon(1e-6));
+  Config no_cycle = c;
+  no_cycle.cycle_consistency = false;
+  const auto only_manydepth = step_terms(no_cycle, batch);
+  CHECK(only_manydepth.count("multi/cycle") == 0);
+  CHECK(only_manydepth.at("multi/consistency") == only_manydepth.at("multi/manydepth_consistency"));
+
+  Generator init(1), noise(2);
+  DynamicDepthModel model(c, init);
+  const StepResult r = model.training_step(batch, Phase::Joint, noise);
+  std::vector<std::string> names;
+  for (const auto& [name, t] : r.coarse_terms) {
+    names.push_back(name);
+    CHECK(std::isfinite(t.item()));
+  }
+  CHECK(names.size() == 3 * (3 + 2));  // scales 1-3: multi 3 terms, prior 2
+  CHECK(std::find(names.begin(), names.end(), "multi/consistency (scale 3)") != names.end());
+  CHECK(std::find(names.begin(), names.end(), "prior/reprojection (scale 1)") != names.end());
+}
+
 TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented samples",
           "[trainer]") {
   // Both samples of the batch get the zero-pose augmentation, so ManyDepth's reliable mask is 0
