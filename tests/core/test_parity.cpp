@@ -27,6 +27,7 @@
 #include "bf16_build.h"
 #include "core/autograd.h"
 #include "core/ops.h"
+#include "core/plane_sweep.h"
 #include "fixture.h"
 
 namespace {
@@ -315,6 +316,16 @@ TEST_CASE("parity: upsample and grid_sample match PyTorch", "[parity]") {
     return one(dd::grid_sample(in[0], in[1],
                                padding == "zeros" ? dd::Padding::Zeros : dd::Padding::Border,
                                pb(p, "align_corners")));
+  });
+}
+
+// ---- the plane-sweep cost ----
+
+TEST_CASE("parity: plane_sweep_cost matches PyTorch grid_sample then abs and mean", "[parity]") {
+  // The reference samples f_s with grid_sample (zeros, align_corners) once per plane; ours fuses
+  // the P planes into one kernel. The sums are over C = 4 channels: the default bounds hold.
+  check_op("plane_sweep_cost", [](const json&, std::vector<Tensor>& in) {
+    return one(dd::plane_sweep_cost(in[0], in[1], in[2]));
   });
 }
 

@@ -340,6 +340,30 @@ TEST_CASE("Eq. 4: an occluded voxel takes the cost of its nearest visible bin", 
   }
 }
 
+TEST_CASE("fill_cost_volume gradients match finite differences", "[cost_volume]") {
+  // Two pixels of 6 bins each: pixel 0 has occluded bins 1, 2 and 4 (1 <- 0, 2 <- 3, 4 <- 3, the
+  // nearer bin first) and is confident; pixel 1 has a missing bin and is not (its cost is 0, so
+  // its gradient is too). The fill is a gather, linear in raw, so the central difference is
+  // exact up to float rounding; raw values are 0.1 apart and eps 1e-2 changes no choice.
+  // [B, P, h, w] = [1, 6, 1, 2]: each pair is bin p of pixel 0, then of pixel 1. Pixel 0 holds
+  // 0.5 0.2 0.9 0.3 0.8 0.6 over its bins, pixel 1 0.4 0.7 0.1 1.0 0.35 0.55.
+  Tensor raw = Tensor::from_vector(
+      {0.5f, 0.4f, 0.2f, 0.7f, 0.9f, 0.1f, 0.3f, 1.0f, 0.8f, 0.35f, 0.6f, 0.55f}, {1, 6, 1, 2});
+  const Tensor occ = Tensor::from_vector({0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 0, 0}, {1, 6, 1, 2});
+  const Tensor miss = Tensor::from_vector({0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1}, {1, 6, 1, 2});
+  raw.set_requires_grad();
+  const ddd::FilledCost f = ddd::fill_cost_volume(raw, miss, occ, 3);
+  REQUIRE(f.confidence.to_vector() == std::vector<float>{1.f, 0.f});
+  // Pixel 0 filled: 0.5 0.5 0.3 0.3 0.3 0.6; pixel 1 all 0 (not confident).
+  CHECK(f.cost.to_vector() ==
+        std::vector<float>{0.5f, 0, 0.5f, 0, 0.3f, 0, 0.3f, 0, 0.3f, 0, 0.6f, 0});
+  dd::test::check_gradients(
+      [&](const std::vector<Tensor>& in) {
+        return ddd::fill_cost_volume(in[0], miss, occ, 3).cost;
+      },
+      {raw}, 1e-2, 1e-4, 1e-3);
+}
+
 TEST_CASE("cost volume: a missing voxel takes the maximum, so it cannot win the argmin",
           "[cost_volume]") {
   // Bin 1's raw cost is low (0.1) but its sample is outside the image: it takes the maximum over

@@ -586,6 +586,47 @@ def _gs_n1():
                 dict(padding="zeros", align_corners=False))
 
 
+# ---- the plane-sweep cost (ManyDepth / DynamicDepth Eq. 3, core/plane_sweep.h) ----
+
+
+def plane_sweep_cost(f_t, f_s, pos):
+    """cost[b, p] = mean over channels of |f_t - grid_sample(f_s, pos[b, p])|, pos in pixels of f_s,
+    zeros outside, align_corners=True: what dd::plane_sweep_cost computes without the P copies."""
+    h, w = f_s.shape[2], f_s.shape[3]
+    grid = torch.stack([pos[..., 0] / (w - 1) * 2 - 1, pos[..., 1] / (h - 1) * 2 - 1], dim=-1)
+    costs = []
+    for p in range(pos.shape[1]):
+        warped = F.grid_sample(f_s, grid[:, p], mode="bilinear", padding_mode="zeros",
+                               align_corners=True)
+        costs.append((f_t - warped).abs().mean(dim=1))
+    return torch.stack(costs, dim=1)
+
+
+@case("plane_sweep_cost-b2_c4_p3")
+def _plane_sweep():
+    B, C, P, h, w = 2, 4, 3, 5, 7
+    f_s = randn(B, C, h, w)
+    # Sample points in pixels, some outside the map (zeros there), none within 0.05 of an integer
+    # (the bilinear kinks): sample_grid_away's normalised grid taken back to pixels.
+    grid = sample_grid_away(B * P, h, w, h, w, True).reshape(B, P, h, w, 2)
+    pos = f32(torch.stack([(grid[..., 0] + 1) / 2 * (w - 1), (grid[..., 1] + 1) / 2 * (h - 1)],
+                          dim=-1))
+    # f_t at least 0.05 from every warped value, so that no |f_t - warped| sits at its kink.
+    with torch.no_grad():
+        g = torch.stack([pos[..., 0] / (w - 1) * 2 - 1, pos[..., 1] / (h - 1) * 2 - 1], dim=-1)
+        samples = torch.stack([F.grid_sample(f_s, g[:, p], mode="bilinear", padding_mode="zeros",
+                                             align_corners=True) for p in range(P)], dim=1)
+    f_t = randn(B, C, h, w)
+    for _ in range(200):
+        bad = ((f_t.unsqueeze(1) - samples).abs() <= 0.05).any(dim=1)
+        if not bad.any():
+            break
+        f_t = torch.where(bad, randn(B, C, h, w), f_t)
+    assert not ((f_t.unsqueeze(1) - samples).abs() <= 0.05).any()
+    return make("plane_sweep_cost", dict(f_t=f_t, f_s=f_s, pos=pos), ["f_t", "f_s"],
+                plane_sweep_cost)
+
+
 # ---- SSIM (Monodepth2's layers.SSIM) ----
 
 
