@@ -5,10 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <fstream>
+#include <sstream>
 #include <vector>
 
 #include "core/error.h"
+#include "core/file_io.h"
 #include "geometry/project.h"
 
 namespace dd::geometry {
@@ -60,8 +61,8 @@ int64_t write_ply(const std::string& path, const Tensor& depth, const Tensor& co
     }
   }
 
-  std::ofstream out(path, binary ? std::ios::binary : std::ios::out);
-  DD_CHECK(out.good(), "write_ply: cannot open ", path, " for writing");
+  // Built in memory and written atomically: a failed write leaves no half a point cloud.
+  std::ostringstream out(binary ? std::ios::binary | std::ios::out : std::ios::out);
   out << "ply\nformat " << (binary ? "binary_little_endian" : "ascii") << " 1.0\n"
       << "element vertex " << points.size() << "\n"
       << "property float x\nproperty float y\nproperty float z\n"
@@ -79,8 +80,7 @@ int64_t write_ply(const std::string& path, const Tensor& depth, const Tensor& co
           << int(p.rgb[2]) << '\n';
     }
   }
-  out.close();
-  DD_CHECK(!out.fail(), "write_ply: writing ", path, " failed");
+  write_file_atomic(path, out.str());
   return static_cast<int64_t>(points.size());
 }
 

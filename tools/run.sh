@@ -43,9 +43,15 @@ ensure_packages() {
 }
 
 # Arguments go to `cmake --build` (e.g. --target ddepth); without them everything is built.
+# DD_WERROR=ON (set by the test commands) makes a compiler warning fail the build, so that CI
+# keeps the code warning-free under -Wall -Wextra. Unset, the build folder's setting is kept
+# (changing it would rebuild everything).
 configure_and_build() {
   ensure_packages "${BUILD_PACKAGES[@]}"
-  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DDD_MARCH="${DD_MARCH:-}" >/dev/null
+  local werror=()
+  [ -n "${DD_WERROR:-}" ] && werror=(-DDD_WERROR="$DD_WERROR")
+  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DDD_MARCH="${DD_MARCH:-}" \
+    "${werror[@]}" >/dev/null
   cmake --build "$BUILD_DIR" -j "$JOBS" "$@"
 }
 
@@ -55,6 +61,7 @@ case "$cmd" in
   deps) ensure_packages "${BUILD_PACKAGES[@]}" ;;
   build) configure_and_build ;;
   test)
+    DD_WERROR=ON
     configure_and_build
     cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -j "$JOBS" -LE slow "$@"
     ;;
@@ -63,6 +70,7 @@ case "$cmd" in
     cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -L slow "$@"
     ;;
   test-portable)
+    DD_WERROR=ON
     DD_MARCH=x86-64-v3
     BUILD_DIR=${PORTABLE_BUILD_DIR:-$ROOT/build-x86-64-v3}
     configure_and_build

@@ -410,3 +410,22 @@ TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented
     CHECK(reliable.at("prior/total") == all.at("prior/total"));
   }
 }
+
+TEST_CASE("split_file with {split} gives KITTI a frame list per split", "[trainer]") {
+  // KITTI has no split folders: the name of a split reaches its frames only through "{split}".
+  Config c;
+  c.dataset = "kitti";
+  c.split_file = "splits/eigen_zhou/{split}_files.txt";
+  CHECK(split_list(c, "train") == "splits/eigen_zhou/train_files.txt");
+  CHECK(split_list(c, "val") == "splits/eigen_zhou/val_files.txt");
+  CHECK_FALSE(kitti_split_ignored(c));
+  c.split_file = "{split}/{split}.txt";  // every occurrence
+  CHECK(split_list(c, "test") == "test/test.txt");
+  c.split_file = "splits/eigen/test_files.txt";  // one list for every split: said by train, eval
+  CHECK(split_list(c, "val") == "splits/eigen/test_files.txt");
+  CHECK(kitti_split_ignored(c));
+  c.split_file = "";
+  CHECK(kitti_split_ignored(c));
+  c.dataset = "cityscapes";  // its splits are folders
+  CHECK_FALSE(kitti_split_ignored(c));
+}

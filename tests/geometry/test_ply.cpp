@@ -60,7 +60,7 @@ TEST_CASE("ply: errors name the file and the shapes", "[geometry]") {
   const Tensor depth = Tensor::ones({1, 1, 2, 3});
   const Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   CHECK_THROWS_WITH(geo::write_ply("/nonexistent_dir/cloud.ply", depth, Tensor(), K),
-                    Catch::Contains("write_ply: cannot open /nonexistent_dir/cloud.ply"));
+                    Catch::Contains("/nonexistent_dir/cloud.ply: cannot create"));
   CHECK_THROWS_WITH(geo::write_ply("x.ply", depth, Tensor::ones({1, 3, 3, 2}), K),
                     Catch::Contains("write_ply: colour must be [1, 3, H, W] with H, W = 2, 3, got "
                                     "[1, 3, 3, 2]"));
