@@ -142,12 +142,13 @@ Command add_demo(CLI::App& app) {
     config.out_dir = a->out + "/train";
     const std::string checkpoint = config.out_dir + "/checkpoint.safetensors";
     const Config kc = kitti_fit_config(*a, config, checkpoint);
-    fs::create_directories(a->out + "/panels");
+    make_folder(a->out + "/panels");
 
     // 1. The synthetic street.
     std::vector<std::string> reused;  // what an earlier run made and this one kept
-    if (fs::exists(a->data + "/manifest.json")) reused.push_back("synthetic data " + a->data);
-    if (!fs::exists(a->data + "/manifest.json")) {
+    if (fs::exists(a->data + "/manifest.json")) {
+      reused.push_back("synthetic data " + a->data);
+    } else {
       synth::SynthOptions so;
       so.out_dir = a->data;
       std::printf("[demo] rendering the synthetic street into %s\n", a->data.c_str());

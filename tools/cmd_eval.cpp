@@ -91,7 +91,8 @@ Command add_eval(CLI::App& app) {
     std::vector<dynamicdepth::ModelBreakdown> bands =
         a->by_column ? dynamicdepth::column_band_breakdowns(eo)
                      : std::vector<dynamicdepth::ModelBreakdown>{};
-    std::filesystem::create_directories(a->out + "/panels");
+    make_folder(a->out);
+    if (a->panels > 0) make_folder(a->out + "/panels");
     const auto panels = dynamicdepth::panel_writer(a->out + "/panels", a->split, a->panels, eo);
     const auto on_batch = [&](const data::Batch& batch, const dynamicdepth::Prediction& p) {
       panels(batch, p);
