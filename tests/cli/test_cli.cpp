@@ -612,9 +612,12 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   TinyRun t;
   // From a folder without data/: the demo makes what it needs (the KITTI copy included). The
   // frames to fit are the three KITTI raw frames of the data tests, in kitti_tiny's layout.
-  const Run r = ddepth("demo --data synth --config tiny.json --kitti '" DD_TEST_DATA_DIR
-                       "/kitti_raw' --kitti-steps 1 --out out",
-                       t.dir.path());
+  const auto demo = [&](const std::string& config) {
+    return ddepth("demo --data synth --config " + config +
+                      " --kitti '" DD_TEST_DATA_DIR "/kitti_raw' --kitti-steps 1 --out out",
+                  t.dir.path());
+  };
+  const Run r = demo("tiny.json");
   INFO(r.output);
   REQUIRE(r.status == 0);
   const auto m = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
@@ -642,9 +645,7 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   CHECK(says(ke, "--split test selects nothing: evaluating every frame under data_path"));
 
   // Run again with the same config: everything is reused, and metrics.json says what.
-  const Run same = ddepth("demo --data synth --config tiny.json --kitti '" DD_TEST_DATA_DIR
-                          "/kitti_raw' --kitti-steps 1 --out out",
-                          t.dir.path());
+  const Run same = demo("tiny.json");
   INFO(same.output);
   REQUIRE(same.status == 0);
   const auto m2 = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
@@ -661,9 +662,7 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   dd_test::write_text(t.dir.path() / "tiny2.json",
                       dd_test::read_all(t.config).replace(
                           dd_test::read_all(t.config).find("\"seed\": 0"), 9, "\"seed\": 1"));
-  const Run again = ddepth("demo --data synth --config tiny2.json --kitti '" DD_TEST_DATA_DIR
-                           "/kitti_raw' --kitti-steps 1 --out out",
-                           t.dir.path());
+  const Run again = demo("tiny2.json");
   INFO(again.output);
   REQUIRE(again.status == 0);
   CHECK(says(again, "had another config; moved to out/train.previous"));
