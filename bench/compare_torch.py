@@ -551,6 +551,11 @@ def main():
     info["ours"] = ", ".join(sorted(OURS_KERNELS)) or "?"
     skipped += missing_binaries(args.build, binaries)
 
+    if not rows:
+        for line in skipped:
+            print("skipped:", line)
+        sys.exit(f"compare_torch: no benchmark ran (filter {args.filter!r}, build {args.build}): "
+                 "nothing to compare")
     print_table(info, rows, skipped)
     out_dir = Path(args.build) / "bench"
     out_dir.mkdir(parents=True, exist_ok=True)

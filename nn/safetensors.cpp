@@ -50,8 +50,9 @@ StateDict parse_safetensors(const std::string& bytes, const std::string& source,
   nlohmann::json header;
   try {
     header = nlohmann::json::parse(bytes.begin() + 8, bytes.begin() + 8 + static_cast<int64_t>(n));
-  } catch (const nlohmann::json::exception& e) {
-    throw_error(source, ": bad safetensors header: ", e.what());
+  } catch (const nlohmann::json::parse_error& e) {
+    throw_error(source, ": bad safetensors header: not valid JSON (at byte ", e.byte, " of its ", n,
+                ")");
   }
   DD_CHECK(header.is_object(), source, ": bad safetensors header: not a JSON object");
   const uint64_t data_size = bytes.size() - 8 - n;
@@ -77,22 +78,36 @@ StateDict parse_safetensors(const std::string& bytes, const std::string& source,
     const std::string dtype = entry["dtype"].is_string() ? entry["dtype"].get<std::string>() : "?";
     DD_CHECK(dtype == "F32", source, ": tensor '", name, "' has dtype ", dtype,
              "; only F32 is supported (convert with tools/convert_torch_weights.py)");
-    Shape shape;
-    try {
-      shape = entry["shape"].get<Shape>();
-      const auto offsets = entry["data_offsets"].get<std::vector<uint64_t>>();
-      DD_CHECK(offsets.size() == 2, source, ": tensor '", name, "': data_offsets needs 2 numbers");
-      ranges.emplace_back(offsets[0], offsets[1]);
-    } catch (const nlohmann::json::exception& e) {
-      throw_error(source, ": tensor '", name, "': bad shape or data_offsets: ", e.what());
-    }
-    for (int64_t s : shape) {
-      DD_CHECK(s >= 0, source, ": tensor '", name, "' has a negative size in ", shape_str(shape));
-    }
+    // Integers only, each read as what it is: a size of 1.5 or "abc" is not truncated or wrapped.
+    const auto integers = [&](const nlohmann::json& v, const char* what) {
+      DD_CHECK(v.is_array(), source, ": tensor '", name, "': ", what,
+               " must be a list of integers, got ", v.dump());
+      std::vector<uint64_t> out;
+      for (const auto& x : v) {
+        DD_CHECK(x.is_number_unsigned(), source, ": tensor '", name, "': ", what,
+                 " must be a list of integers >= 0, got ", v.dump());
+        out.push_back(x.get<uint64_t>());
+      }
+      return out;
+    };
+    const std::vector<uint64_t> dims = integers(entry["shape"], "shape");
+    const std::vector<uint64_t> offsets = integers(entry["data_offsets"], "data_offsets");
+    DD_CHECK(offsets.size() == 2, source, ": tensor '", name, "': data_offsets needs 2 numbers");
+    ranges.emplace_back(offsets[0], offsets[1]);
     const auto [begin, end] = ranges.back();
     DD_CHECK(begin <= end && end <= data_size, source, ": tensor '", name, "' data [", begin, ", ",
              end, ") lies outside the ", data_size, " data bytes (file truncated?)");
-    const uint64_t want = static_cast<uint64_t>(shape_numel(shape)) * sizeof(float);
+    // The size in floats, without overflow (2^62 x 2 floats would wrap to 0 bytes and pass the
+    // size check below): at most 2^61 elements, whose bytes a uint64 holds.
+    constexpr uint64_t kMaxElements = uint64_t(1) << 61;
+    uint64_t numel = 1;
+    for (uint64_t d : dims) {
+      DD_CHECK(d == 0 || numel <= kMaxElements / d, source, ": tensor '", name, "' of shape ",
+               nlohmann::json(dims).dump(), " has more than 2^61 elements");
+      numel *= d;
+    }
+    const Shape shape(dims.begin(), dims.end());
+    const uint64_t want = numel * sizeof(float);
     DD_CHECK(end - begin == want, source, ": tensor '", name, "' of shape ", shape_str(shape),
              " needs ", want, " bytes but its data_offsets span ", end - begin);
     Tensor t = Tensor::empty(shape);

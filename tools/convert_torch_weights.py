@@ -222,8 +222,13 @@ def load_pth(path, trust):
         else:
             obj = torch_load_restricted(path)
     except Exception as e:  # noqa: BLE001 - torch raises many kinds; all mean "cannot read"
-        hint = "" if trust else (" (it may hold other Python objects: rerun with --trust if you "
-                                 "trust the file)")
+        # Only the restricted unpickler's refusal of a global means "other Python objects";
+        # anything else (a short read, a broken zip, EOF) is a damaged file, --trust or not.
+        refused = "refusing to load the global" in str(e)
+        if refused and not trust:
+            hint = " (it holds other Python objects: rerun with --trust if you trust the file)"
+        else:
+            hint = f" (truncated or corrupt: {os.path.getsize(path)} bytes)"
         raise ConvertError(f"{path}: cannot load with torch.load: {e}{hint}") from None
     if isinstance(obj, dict) and "state_dict" in obj and isinstance(obj["state_dict"], dict):
         obj = obj["state_dict"]

@@ -239,11 +239,19 @@ def main():
         expect_error([p, "refusing to load the global argparse.Namespace", "--trust"], p, dst)
         expect_error([os.path.join(tmp, "absent.pth"), "no such file"],
                      os.path.join(tmp, "absent.pth"), dst)
+        # A file cut short is damaged, not "other Python objects": no --trust hint.
+        with open(src, "rb") as f:
+            blob = f.read()
+        p = os.path.join(tmp, "cut.pth")
+        with open(p, "wb") as f:
+            f.write(blob[: len(blob) // 2])
+        err = expect_error([p, "truncated or corrupt"], p, dst)
+        assert "--trust" not in err, "a truncated file must not suggest --trust: " + err
         assert not os.path.exists(dst), "a failed conversion must not leave an output file"
         code, out, _ = convert("--help")
         assert code == 0 and "Monodepth2" in out and "safetensors" in out
     print("check_converter: torchvision, Monodepth2 and ManyDepth conversions exact; "
-          "8 kinds of bad input refused naming file and key")
+          "9 kinds of bad input refused naming file and key")
 
 
 if __name__ == "__main__":
