@@ -1,12 +1,14 @@
 // Tests of geometry/pose.h: Rodrigues by hand, inverse and composition, the Eigen twins, and
 // finite-difference gradients to the pose vector.
 #include <Eigen/Dense>
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 
 #include "core/gradcheck.h"
 #include "core/ops.h"
 #include "eigen_check.h"
+#include "fixture.h"
 #include "geometry/convert.h"
 #include "geometry/pose.h"
 
@@ -121,4 +123,30 @@ TEST_CASE("pose: bad shapes throw", "[geometry]") {
                     Catch::Contains("invert_rigid: T must be [B, 4, 4], got [2, 3, 4]"));
   CHECK_THROWS_WITH(geo::compose(Tensor::zeros({2, 4, 4}), Tensor::zeros({1, 4, 4})),
                     Catch::Contains("compose: expects two [B, 4, 4] of one shape"));
+}
+
+TEST_CASE("pose: pose_vec_to_mat matches Monodepth2's transformation_from_parameters",
+          "[geometry]") {
+  // Fixtures pose_vec_to_mat-invert{0,1} of tests/reference/gen_fixtures.py: Monodepth2's
+  // rot_from_axisangle and transformation_from_parameters in float64 on 3 float32 pose vectors.
+  // Bounds of test_parity.cpp: 1e-5 + 1e-4 |torch| forward, 1e-4 + 1e-3 |torch| gradients.
+  const std::vector<dd::test::Fixture> fixtures = dd::test::load_fixtures_of("pose_vec_to_mat");
+  REQUIRE(fixtures.size() == 2);
+  for (const dd::test::Fixture& f : fixtures) {
+    INFO(f.path);
+    Tensor vec = f.tensor("vec").clone();
+    vec.set_requires_grad(true);
+    const Tensor T = geo::pose_vec_to_mat(vec, f.meta.at("params").at("invert").get<bool>());
+    T.backward(f.tensor("gout"));
+    const auto worst = [](const Tensor& ours, const Tensor& torch, double atol, double rtol) {
+      REQUIRE(ours.shape() == torch.shape());
+      const std::vector<float> a = ours.to_vector(), b = torch.to_vector();
+      double excess = -1;
+      for (size_t i = 0; i < a.size(); ++i)
+        excess = std::max(excess, std::fabs(a[i] - b[i]) - (atol + rtol * std::fabs(b[i])));
+      return excess;
+    };
+    CHECK(worst(T, f.tensor("out"), 1e-5, 1e-4) <= 0);
+    CHECK(worst(vec.grad(), f.tensor("grad_vec"), 1e-4, 1e-3) <= 0);
+  }
 }

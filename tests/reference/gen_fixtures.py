@@ -627,6 +627,48 @@ def _plane_sweep():
                 plane_sweep_cost)
 
 
+# ---- the pose (Monodepth2's transformation_from_parameters, geometry/pose.h) ----
+
+
+def rot_from_axisangle(vec):
+    """Monodepth2's layers.rot_from_axisangle: vec [B, 3] axis-angle -> [B, 4, 4] rotation."""
+    angle = torch.norm(vec, 2, 1, True)
+    axis = vec / (angle + 1e-7)
+    ca, sa = torch.cos(angle), torch.sin(angle)
+    C = 1 - ca
+    x, y, z = axis[:, 0:1], axis[:, 1:2], axis[:, 2:3]
+    xs, ys, zs = x * sa, y * sa, z * sa
+    xC, yC, zC = x * C, y * C, z * C
+    xyC, yzC, zxC = x * yC, y * zC, z * xC
+    zero, one = torch.zeros_like(x), torch.ones_like(x)
+    rows = [[x * xC + ca, xyC - zs, zxC + ys, zero],
+            [xyC + zs, y * yC + ca, yzC - xs, zero],
+            [zxC - ys, yzC + xs, z * zC + ca, zero],
+            [zero, zero, zero, one]]
+    return torch.stack([torch.cat(r, dim=1) for r in rows], dim=1)
+
+
+def transformation_from_parameters(vec, invert):
+    """Monodepth2's layers.transformation_from_parameters on [axis-angle | translation]."""
+    R = rot_from_axisangle(vec[:, :3])
+    t = vec[:, 3:]
+    if invert:
+        R = R.transpose(1, 2)
+        t = -t
+    T = torch.eye(4, dtype=vec.dtype).repeat(vec.shape[0], 1, 1)
+    T = torch.cat([T[:, :, :3], torch.cat([t, torch.ones_like(t[:, :1])], dim=1).unsqueeze(2)], 2)
+    return torch.matmul(R, T) if invert else torch.matmul(T, R)
+
+
+for _invert in [False, True]:
+    @case(f"pose_vec_to_mat-invert{int(_invert)}")
+    def _pose(_invert=_invert):
+        # Angles of 0.35 to 1.04 rad (away from 0, where the axis is undefined), translations O(1).
+        vec = torch.cat([signed_away(3, 3, margin=0.1, hi=0.6), randn(3, 3)], dim=1)
+        return make("pose_vec_to_mat", dict(vec=vec), ["vec"],
+                    lambda vec: transformation_from_parameters(vec, _invert), dict(invert=_invert))
+
+
 # ---- SSIM (Monodepth2's layers.SSIM) ----
 
 
