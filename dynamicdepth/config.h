@@ -21,7 +21,7 @@ struct Config {
   // KITTI: an Eigen-style split list; Cityscapes: a frame list. "{split}" in it is replaced by
   // the split's name (splits/eigen_zhou/{split}_files.txt: a list per split).
   std::string split_file = "";
-  std::string mask_dir = "";    // KITTI / Cityscapes: dynamic-object masks (PNG per frame)
+  std::string mask_dir = "";  // KITTI / Cityscapes: dynamic-object masks (PNG per frame)
   // KITTI ground truth: "" projects the velodyne scans; else a 16-bit PNG path template with
   // {root} {date} {drive} {cam} {frame}, as data::KittiOptions::png_depth_template.
   std::string gt_depth = "";

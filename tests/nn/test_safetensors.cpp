@@ -53,36 +53,26 @@ TEST_CASE("bad safetensors files are refused with a clear message", "[safetensor
                     Catch::Contains("f.st: truncated safetensors file"));
   CHECK_THROWS_WITH(parse_safetensors(good.substr(0, good.size() - 4), "f.st"),
                     Catch::Contains("tensor 'w' data [0, 16) lies outside the 12 data bytes"));
-  CHECK_THROWS_WITH(parse_safetensors(file_with_header("{not json", ""), "f.st"),
-                    Catch::Contains("f.st: bad safetensors header: not valid JSON (at byte 3 of"));
+  // A header (and data section) that must be refused with `message`.
+  const auto refuses = [](const std::string& header, const std::string& data,
+                          const std::string& message) {
+    INFO(header);
+    CHECK_THROWS_WITH(parse_safetensors(file_with_header(header, data), "f.st"),
+                      Catch::Contains(message));
+  };
+  refuses("{not json", "", "f.st: bad safetensors header: not valid JSON (at byte 3 of");
   // Sizes that are not integers, and sizes whose product overflows 64 bits (2^62 x 2 floats
   // would wrap to 0 bytes and pass the size check): refused, naming the tensor.
-  CHECK_THROWS_WITH(
-      parse_safetensors(
-          file_with_header(R"({"w":{"dtype":"F32","shape":"abc","data_offsets":[0,4]}})", "abcd"),
-          "f.st"),
-      Catch::Contains("f.st: tensor 'w': shape must be a list of integers, got \"abc\""));
-  CHECK_THROWS_WITH(
-      parse_safetensors(
-          file_with_header(R"({"w":{"dtype":"F32","shape":[1.5],"data_offsets":[0,4]}})", "abcd"),
-          "f.st"),
-      Catch::Contains("shape must be a list of integers >= 0, got [1.5]"));
-  CHECK_THROWS_WITH(
-      parse_safetensors(
-          file_with_header(
-              R"({"w":{"dtype":"F32","shape":[4611686018427387904,2],"data_offsets":[0,0]}})", ""),
-          "f.st"),
-      Catch::Contains("tensor 'w' of shape [4611686018427387904,2] has more than 2^61 elements"));
-  CHECK_THROWS_WITH(
-      parse_safetensors(
-          file_with_header(R"({"w":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}})", "abcd"),
-          "f.st"),
-      Catch::Contains("tensor 'w' has dtype F16; only F32 is supported"));
-  CHECK_THROWS_WITH(
-      parse_safetensors(
-          file_with_header(R"({"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})", "abcdefgh"),
-          "f.st"),
-      Catch::Contains("tensor 'w' of shape [3] needs 12 bytes but its data_offsets span 8"));
+  refuses(R"({"w":{"dtype":"F32","shape":"abc","data_offsets":[0,4]}})", "abcd",
+          "f.st: tensor 'w': shape must be a list of integers, got \"abc\"");
+  refuses(R"({"w":{"dtype":"F32","shape":[1.5],"data_offsets":[0,4]}})", "abcd",
+          "shape must be a list of integers >= 0, got [1.5]");
+  refuses(R"({"w":{"dtype":"F32","shape":[4611686018427387904,2],"data_offsets":[0,0]}})", "",
+          "tensor 'w' of shape [4611686018427387904,2] has more than 2^61 elements");
+  refuses(R"({"w":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}})", "abcd",
+          "tensor 'w' has dtype F16; only F32 is supported");
+  refuses(R"({"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})", "abcdefgh",
+          "tensor 'w' of shape [3] needs 12 bytes but its data_offsets span 8");
   std::string huge = good;
   huge[7] = 0x7f;  // header length far beyond the file
   CHECK_THROWS_WITH(parse_safetensors(huge, "f.st"), Catch::Contains("exceeds the file size"));
