@@ -27,7 +27,9 @@ inline CLI::Validator at_least(int64_t lowest) {
         if (v < lowest) return "must be >= " + std::to_string(lowest) + ", got " + value;
         return "";
       },
-      "INT>=" + std::to_string(lowest));
+      lowest == 0   ? "NONNEGATIVE"
+      : lowest == 1 ? "POSITIVE"
+                    : ">=" + std::to_string(lowest));  // as CLI11's own checks name themselves
 }
 
 }  // namespace dd::tools
