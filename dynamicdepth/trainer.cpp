@@ -212,7 +212,7 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
     std::printf(
         "[train] KITTI: validation reads the training frames (%s); a list per split is "
         "split_file with {split}, e.g. splits/eigen_zhou/{split}_files.txt\n",
-        config_.split_file.empty() ? "every frame under data_path"
+        config_.split_file.empty() ? ("every frame under " + config_.data_path).c_str()
                                    : ("split_file " + config_.split_file).c_str());
   }
   DD_CHECK(train_set_->size() >= config_.batch_size, "train: the ", config_.split, " split of ",
@@ -385,17 +385,17 @@ TrainSummary Trainer::run() {
         times.lap(StepTimes::Forward);
         // The terms, those of the coarse scales, then the totals: the message names the first
         // non-finite one in that order, the most particular term that is wrong.
+        const auto check_term = [&](const std::string& name, const Tensor& t) {
+          check_finite("loss term '" + name + "'", t.item(), position_.step);
+        };
         const auto is_total = [](const std::string& name) {
           return name.size() >= 5 && name.compare(name.size() - 5, 5, "total") == 0;
         };
-        for (const bool totals : {false, true}) {
-          for (const auto& [name, t] : r.terms)
-            if (is_total(name) == totals)
-              check_finite("loss term '" + name + "'", t.item(), position_.step);
-          if (totals) continue;
-          for (const auto& [name, t] : r.coarse_terms)
-            check_finite("loss term '" + name + "'", t.item(), position_.step);
-        }
+        for (const auto& [name, t] : r.terms)
+          if (!is_total(name)) check_term(name, t);
+        for (const auto& [name, t] : r.coarse_terms) check_term(name, t);
+        for (const auto& [name, t] : r.terms)
+          if (is_total(name)) check_term(name, t);
         times.lap(StepTimes::Checks);
         r.total.backward();
         times.lap(StepTimes::Backward);

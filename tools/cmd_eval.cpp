@@ -74,15 +74,15 @@ Command add_eval(CLI::App& app) {
     dynamicdepth::DynamicDepthModel model(config, gen);
     dynamicdepth::load_model_weights(a->checkpoint, model);
     const auto dataset = dynamicdepth::open_dataset(config, a->split, false);
-    const std::string frames = config.dataset == "synth"
-                                   ? config.data_path + " split " + a->split
-                                   : dynamicdepth::split_list(config, a->split);
+    // What the split read, in words: the synthetic split, the frame list, or every frame.
+    std::string frames = config.dataset == "synth" ? config.data_path + " split " + a->split
+                                                   : dynamicdepth::split_list(config, a->split);
+    if (frames.empty()) frames = "every frame under " + config.data_path;
     if (dynamicdepth::kitti_split_ignored(config)) {
       std::printf(
           "eval: KITTI has no split folders and split_file has no {split}, so --split %s "
           "selects nothing: evaluating %s\n",
-          a->split.c_str(),
-          frames.empty() ? "every frame under data_path" : ("the frames of " + frames).c_str());
+          a->split.c_str(), frames.c_str());
     }
     const dynamicdepth::EvalOptions eo =
         dynamicdepth::eval_protocol(a->protocol == "auto" ? config.dataset : a->protocol);
@@ -103,8 +103,7 @@ Command add_eval(CLI::App& app) {
     const dynamicdepth::ModelEvaluation e = dynamicdepth::evaluate_model(
         model, *dataset, eo, a->max_samples, config.batch_size, true, on_batch);
     // An all-zero table would read as a perfect score.
-    DD_CHECK(e.final_depth.images > 0, "eval: none of the ", e.samples, " samples of ",
-             frames.empty() ? config.data_path : frames,
+    DD_CHECK(e.final_depth.images > 0, "eval: none of the ", e.samples, " samples of ", frames,
              " has a valid ground-truth pixel; nothing to score");
     const auto rows = dynamicdepth::standard_rows(e.final_depth, e.prior, e.baseline);
     std::string text = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Text);
@@ -136,7 +135,7 @@ Command add_eval(CLI::App& app) {
     j["dynamic_masks"] = masks;
     j["checkpoint"] = a->checkpoint;
     j["split"] = a->split;
-    j["frames"] = frames.empty() ? "every frame under " + config.data_path : frames;
+    j["frames"] = frames;
     j["protocol"] = a->protocol == "auto" ? config.dataset + " (auto)" : a->protocol;
     j["max_samples"] = a->max_samples;
     j["config"] = nlohmann::ordered_json::parse(dynamicdepth::config_to_json(config));

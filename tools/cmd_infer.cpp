@@ -237,8 +237,9 @@ Command add_infer(CLI::App& app) {
           tiles.push_back(
               {"abs rel error", dynamicdepth::error_map(depth, dynamicdepth::read_depth_png16(gp),
                                                         {}, {0.25, W, H})});
-        } else if (without_gt++ == 0) {
-          first_without_gt = gp;
+        } else {
+          if (without_gt == 0) first_without_gt = gp;
+          ++without_gt;
         }
       }
       dynamicdepth::PanelOptions po;

@@ -642,7 +642,7 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
       ddepth("eval --checkpoint out/kitti_fit/checkpoint.safetensors --out ke", t.dir.path());
   INFO(ke.output);
   REQUIRE(ke.status == 0);
-  CHECK(says(ke, "--split test selects nothing: evaluating every frame under data_path"));
+  CHECK(says(ke, "--split test selects nothing: evaluating every frame under data/kitti_tiny"));
 
   // Run again with the same config: everything is reused, and metrics.json says what.
   const Run same = demo("tiny.json");

@@ -589,17 +589,19 @@ def _gs_n1():
 # ---- the plane-sweep cost (ManyDepth / DynamicDepth Eq. 3, core/plane_sweep.h) ----
 
 
-def plane_sweep_cost(f_t, f_s, pos):
-    """cost[b, p] = mean over channels of |f_t - grid_sample(f_s, pos[b, p])|, pos in pixels of f_s,
-    zeros outside, align_corners=True: what dd::plane_sweep_cost computes without the P copies."""
+def warped_planes(f_s, pos):
+    """[B, P, C, h, w]: f_s bilinearly sampled at each plane's points, pos in pixels of f_s, zeros
+    outside (grid_sample with align_corners=True)."""
     h, w = f_s.shape[2], f_s.shape[3]
     grid = torch.stack([pos[..., 0] / (w - 1) * 2 - 1, pos[..., 1] / (h - 1) * 2 - 1], dim=-1)
-    costs = []
-    for p in range(pos.shape[1]):
-        warped = F.grid_sample(f_s, grid[:, p], mode="bilinear", padding_mode="zeros",
-                               align_corners=True)
-        costs.append((f_t - warped).abs().mean(dim=1))
-    return torch.stack(costs, dim=1)
+    return torch.stack([F.grid_sample(f_s, grid[:, p], mode="bilinear", padding_mode="zeros",
+                                      align_corners=True) for p in range(pos.shape[1])], dim=1)
+
+
+def plane_sweep_cost(f_t, f_s, pos):
+    """cost[b, p] = mean over channels of |f_t - warped_planes(f_s, pos)[b, p]|: what
+    dd::plane_sweep_cost computes without the P copies."""
+    return (f_t.unsqueeze(1) - warped_planes(f_s, pos)).abs().mean(dim=2)
 
 
 @case("plane_sweep_cost-b2_c4_p3")
@@ -613,9 +615,7 @@ def _plane_sweep():
                           dim=-1))
     # f_t at least 0.05 from every warped value, so that no |f_t - warped| sits at its kink.
     with torch.no_grad():
-        g = torch.stack([pos[..., 0] / (w - 1) * 2 - 1, pos[..., 1] / (h - 1) * 2 - 1], dim=-1)
-        samples = torch.stack([F.grid_sample(f_s, g[:, p], mode="bilinear", padding_mode="zeros",
-                                             align_corners=True) for p in range(P)], dim=1)
+        samples = warped_planes(f_s, pos)
     f_t = randn(B, C, h, w)
     for _ in range(200):
         bad = ((f_t.unsqueeze(1) - samples).abs() <= 0.05).any(dim=1)
