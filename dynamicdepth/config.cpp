@@ -85,6 +85,7 @@ const std::map<std::string, Field>& schema() {
       {"occlusion_radius", field(&Config::occlusion_radius)},
       {"loss_switching", field(&Config::loss_switching)},
       {"loss_masking", field(&Config::loss_masking)},
+      {"off_image_masking", field(&Config::off_image_masking)},
       {"joint_training", field(&Config::joint_training)},
       {"lr", field(&Config::lr)},
       {"epochs", field(&Config::epochs)},

@@ -66,6 +66,9 @@ struct Config {
   int64_t occlusion_radius = 3;
   bool loss_switching = true;  // Eq. S1
   bool loss_masking = true;    // M_a, Eq. 9
+  // A target pixel whose sample in t' falls off the image counts as not visible in t' (not in
+  // METHOD.md: border padding fetches the edge pixel there; measured in METHOD_NOTES).
+  bool off_image_masking = false;
   bool joint_training = true;  // off: train the depth prior, freeze it, then the multi-frame net
 
   // ---- optimisation ----

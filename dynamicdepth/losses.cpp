@@ -67,8 +67,20 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
   check_map(depth_t, source.shape(), "warp_source", "depth_t");
   if (occlusion.defined()) check_map(occlusion, source.shape(), "warp_source", "occlusion");
   const geometry::Warped w = geometry::warp(source, depth_t, T_ts, K, inv_K, Padding::Border);
-  WarpedSource out{w.image, Tensor(), w.grid};
+  WarpedSource out{w.image, Tensor(), w.grid, Tensor()};
   const int64_t B = source.size(0), H = source.size(2), W = source.size(3);
+  {
+    // align_corners=True puts the outer pixel centres at -1 and 1, so the image's edges (half a
+    // pixel beyond them) are at +-(1 + 1 / (W - 1)); a sample exactly at a centre is on the image
+    // even when rounding puts it a hair past.
+    NoGradGuard no_grad;
+    const Tensor g = w.grid.detach();
+    const float edge_x = 1.f + 1.f / float(std::max<int64_t>(W - 1, 1));
+    const float edge_y = 1.f + 1.f / float(std::max<int64_t>(H - 1, 1));
+    const Tensor off =
+        maximum(gt(abs(g.narrow(3, 0, 1)), edge_x), gt(abs(g.narrow(3, 1, 1)), edge_y));
+    out.off_image = off.reshape({B, 1, H, W});
+  }
   if (occlusion.defined()) {
     NoGradGuard no_grad;
     const Tensor o = grid_sample(occlusion.detach(), w.grid.detach(), Padding::Border, true);
@@ -77,6 +89,18 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
     out.occluded = Tensor::zeros({B, 1, H, W});
   }
   return out;
+}
+
+WarpedSource off_image_as_occluded(const WarpedSource& source) {
+  WarpedSource out = source;
+  NoGradGuard no_grad;
+  out.occluded = maximum(source.occluded.detach(), source.off_image.detach());
+  return out;
+}
+
+Tensor off_image_penalised(const Tensor& error, const WarpedSource& source) {
+  check_map(source.off_image, error.shape(), "off_image_penalised", "off_image");
+  return error + source.off_image.detach() * 1e3f;
 }
 
 Tensor mask_occluded(const Tensor& target, const Tensor& occluded) {

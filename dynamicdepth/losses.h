@@ -27,9 +27,10 @@ Tensor full_resolution_depth(const Tensor& disp, int64_t height, int64_t width,
                              float min_depth = 0.1f, float max_depth = 100.f);
 
 struct WarpedSource {
-  Tensor image;     // I_{t'->t} [B, C, H, W]: the source sampled at the target's projection
-  Tensor occluded;  // [B, 1, H, W], 0/1: the target pixel lands on O_{t'} (sample > 0.5)
-  Tensor grid;      // [B, H, W, 2]: where each target pixel was sampled (align_corners=True)
+  Tensor image;      // I_{t'->t} [B, C, H, W]: the source sampled at the target's projection
+  Tensor occluded;   // [B, 1, H, W], 0/1: the target pixel lands on O_{t'} (sample > 0.5)
+  Tensor grid;       // [B, H, W, 2]: where each target pixel was sampled (align_corners=True)
+  Tensor off_image;  // [B, 1, H, W], 0/1: the sample falls outside the source image's area
 };
 // source (I^d_{t'}) [B, C, H, W], occlusion (O_{t'}) [B, 1, H, W] or undefined (nothing occluded),
 // depth_t [B, 1, H, W], T_{t->t'}, K, inv_K [B, 4, 4] -> the warped source and its occlusion.
@@ -38,6 +39,14 @@ struct WarpedSource {
 // occluded exactly when that pixel is).
 WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Tensor& depth_t,
                          const Tensor& T_ts, const Tensor& K, const Tensor& inv_K);
+
+// Off-image masking (the config's off_image_masking; not in METHOD.md, off by default): a target
+// pixel whose sample falls off the source image counts as not visible in that source, as if it
+// landed on O. For Eq. S1 and M_a: `occluded` becomes occluded or off_image. For a per-pixel
+// minimum (automasking): the error there is raised by 1e3, above any real error (Eq. 8 is at most
+// 1), so the minimum takes the other source and the automask drops a pixel off both images.
+WarpedSource off_image_as_occluded(const WarpedSource& source);
+Tensor off_image_penalised(const Tensor& error, const WarpedSource& source);
 
 // M_a (Eq. 9): a NEW image, target [B, C, H, W] with the pixels where occluded [B, 1, H, W] is
 // set painted black. The target itself is never modified (the authors' code zeroes it in place,

@@ -112,6 +112,13 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
   const int64_t H = batch.frames.size(3), W = batch.frames.size(4);
   const float min_d = float(c.min_depth), max_d = float(c.max_depth);
   const float gamma = float(c.ssim_weight);
+  // A warped source's error for a per-pixel minimum, with off_image_masking penalised off-image.
+  const auto min_error = [&c](const Tensor& error, const WarpedSource& w) {
+    return c.off_image_masking ? off_image_penalised(error, w) : error;
+  };
+  const auto source_error = [&](const Tensor& target, const WarpedSource& w) {
+    return min_error(photometric_error(target, w.image, gamma), w);
+  };
   const Tensor I_prev = frame(batch.frames, 0), I_t = frame(batch.frames, 1),
                I_next = frame(batch.frames, 2);
   const Tensor A_prev = frame(batch.frames_aug, 0), A_t = frame(batch.frames_aug, 1),
@@ -169,8 +176,7 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       const WarpedSource wn = warp_source(ps.image(I_next), Tensor(), depth, T_next,
                                           batch.K[ps.level], batch.inv_K[ps.level]);
       prior_scales[s].reprojection =
-          automasked_reprojection_loss({photometric_error(target, wp.image, gamma),
-                                        photometric_error(target, wn.image, gamma)},
+          automasked_reprojection_loss({source_error(target, wp), source_error(target, wn)},
                                        identity, gen)
               .loss;
       prior_scales[s].smoothness = smoothness_loss(disp_prior[s], at_scale(I_t, s));
@@ -246,12 +252,16 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       // and it did not with this detach (docs/METHOD_NOTES.md).
       const Tensor& K_ps = batch.K[ps.level];
       const Tensor& inv_K_ps = batch.inv_K[ps.level];
-      const WarpedSource wp =
+      WarpedSource wp =
           warp_source(ps.image(d_prev.image), c.domd ? ps.image(d_prev.occluded) : Tensor(),
                       depth_ps, T_prev.detach(), K_ps, inv_K_ps);
-      const WarpedSource wn =
+      WarpedSource wn =
           warp_source(ps.image(d_next.image), c.domd ? ps.image(d_next.occluded) : Tensor(),
                       depth_ps, T_next.detach(), K_ps, inv_K_ps);
+      if (c.off_image_masking) {  // Eq. S1 and M_a then treat an off-image sample as occluded
+        wp = off_image_as_occluded(wp);
+        wn = off_image_as_occluded(wn);
+      }
       const Tensor eo_prev = c.loss_masking ? occlusion_masked_error(target, wp, gamma)
                                             : photometric_error(target, wp.image, gamma);
       const Tensor eo_next = c.loss_masking ? occlusion_masked_error(target, wn, gamma)
@@ -273,7 +283,8 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
             occlusion_switched_loss(eo_prev, wp.occluded, eo_next, wn.occluded, where_reliable)
                 .loss;
       } else {
-        const AutomaskedLoss a = automasked_reprojection_loss({eo_prev, eo_next}, identity, gen);
+        const AutomaskedLoss a = automasked_reprojection_loss(
+            {min_error(eo_prev, wp), min_error(eo_next, wn)}, identity, gen);
         if (where_reliable.defined()) {
           const Tensor kept = mul(a.kept, where_reliable);
           multi_scales[s].reprojection = sum(a.per_pixel * kept) / (sum(kept) + 1e-7f);

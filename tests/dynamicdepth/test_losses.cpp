@@ -56,7 +56,8 @@ TEST_CASE("Eq. 8: photometric error of two constant 3x3 patches", "[losses]") {
                     Catch::Contains("photometric_error: a and b must have one shape"));
 }
 
-TEST_CASE("warped sources: identity and a one-pixel shift, image and occlusion alike", "[losses]") {
+TEST_CASE("warped sources: identity and a one-pixel shift, image, occlusion and edges alike",
+          "[losses]") {
   const int64_t H = 4, W = 6;
   dd::Generator gen(11);
   const Tensor src = Tensor::rand({1, 3, H, W}, gen);
@@ -76,6 +77,19 @@ TEST_CASE("warped sources: identity and a one-pixel shift, image and occlusion a
     CHECK(sh.image.at({0, 1, 2, u}) == Approx(src.at({0, 1, 2, u + 1})).margin(1e-5));
   }
   for (int64_t q = 0; q < H * W; ++q) CHECK(sh.occluded.data()[q] == (q == 1 * W + 2 ? 1.f : 0.f));
+  // off_image: the image's area ends half a pixel past the outer centres (u = 5.5). The identity
+  // samples every centre, edges included: none is off. The shift by 1 puts the last column at
+  // u = 6, off the image; a shift by 0.4 puts it at 5.4, still on it, and 0.6 at 5.6, off it.
+  CHECK(dd::sum(id.off_image).item() == 0.f);
+  for (const double tx : {1.0, 0.4, 0.6}) {
+    const ddd::WarpedSource w_tx =
+        ddd::warp_source(src, O, depth, translation(tx), cam.K, cam.inv_K);
+    REQUIRE(w_tx.off_image.shape() == dd::Shape{1, 1, H, W});
+    for (int64_t q = 0; q < H * W; ++q) {
+      const bool last_column = q % W == W - 1;
+      CHECK(w_tx.off_image.data()[q] == (last_column && tx > 0.5 ? 1.f : 0.f));
+    }
+  }
   // No O given: nothing is occluded.
   const ddd::WarpedSource none =
       ddd::warp_source(src, Tensor(), depth, translation(1), cam.K, cam.inv_K);
@@ -116,7 +130,7 @@ TEST_CASE("Eq. 9: M_a makes a new image per source, the target is untouched", "[
     in_place.data()[c * H * W + 2 * W + 3] = 0.f;
   }
   const Tensor warped_next = Tensor::rand({1, 3, H, W}, gen, 0.2f, 0.9f);
-  ddd::WarpedSource next{warped_next, occ_next, Tensor()};
+  ddd::WarpedSource next{warped_next, occ_next, Tensor(), Tensor()};
   const Tensor eo_ours = ddd::occlusion_masked_error(I_t, next);
   const Tensor eo_authors = ddd::photometric_error(in_place, warped_next);
   // (1, 1) is visible for t+1, yet the in-place error there differs from ours.
@@ -173,6 +187,35 @@ TEST_CASE("automasking: a pixel where the identity error is lower is dropped", "
   const ddd::AutomaskedLoss all = ddd::automasked_reprojection_loss(
       {map_of({0.1f, 0.5f, 0.3f}, 1, 3), map_of({0.2f, 0.4f, 0.6f}, 1, 3)}, {}, gen);
   CHECK(all.loss.item() == Approx(0.8f / 3).epsilon(1e-5));
+}
+
+TEST_CASE("off-image masking: the minimum takes the source on the image, Eq. S1 the visible one",
+          "[losses]") {
+  // Three pixels, two sources. Source a's errors 0.1, 0.1, 0.1 with pixels 1 and 2 off its image;
+  // source b's 0.2, 0.2, 0.05 with pixel 2 off its image. Automasked minimum (identity errors 0.5
+  // everywhere): pixel 0 takes a (0.1), pixel 1 the on-image b (0.2, not a's 0.1), pixel 2 is off
+  // both, its minimum is 0.05 + 1e3 > 0.5 and the automask drops it: loss (0.1 + 0.2) / 2 = 0.15.
+  const auto source = [](const std::vector<float>& off) {
+    return ddd::WarpedSource{Tensor(), Tensor::zeros({1, 1, 1, 3}), Tensor(), map_of(off, 1, 3)};
+  };
+  const ddd::WarpedSource a = source({0.f, 1.f, 1.f}), b = source({0.f, 0.f, 1.f});
+  const Tensor e_a = map_of({0.1f, 0.1f, 0.1f}, 1, 3), e_b = map_of({0.2f, 0.2f, 0.05f}, 1, 3);
+  dd::Generator gen(17);
+  const Tensor identity = Tensor::full({1, 1, 1, 3}, 0.5f);
+  const ddd::AutomaskedLoss l = ddd::automasked_reprojection_loss(
+      {ddd::off_image_penalised(e_a, a), ddd::off_image_penalised(e_b, b)}, {identity, identity},
+      gen);
+  CHECK(l.kept.to_vector() == std::vector<float>{1.f, 1.f, 0.f});
+  CHECK(l.loss.item() == Approx(0.15f).epsilon(1e-5));
+  // Eq. S1 with off-image as occluded: pixel 0 min(0.1, 0.2) = 0.1, pixel 1 the visible b's 0.2,
+  // pixel 2 visible in neither: 0 and out of the denominator. L_or = 0.3 / 2 = 0.15.
+  const ddd::WarpedSource oa = ddd::off_image_as_occluded(a), ob = ddd::off_image_as_occluded(b);
+  CHECK(oa.occluded.to_vector() == std::vector<float>{0.f, 1.f, 1.f});
+  CHECK(a.occluded.to_vector() == std::vector<float>{0.f, 0.f, 0.f});  // a is left as it was
+  const ddd::SwitchedLoss s = ddd::occlusion_switched_loss(e_a, oa.occluded, e_b, ob.occluded);
+  CHECK(s.per_pixel.to_vector()[1] == Approx(0.2f));
+  CHECK(dd::sum(s.counted).item() == 2.f);
+  CHECK(s.loss.item() == Approx(0.15f).epsilon(1e-5));
 }
 
 TEST_CASE("Eq. 5-6: cycle consistency, the set A and where the gradient goes", "[losses]") {
