@@ -56,8 +56,7 @@ TEST_CASE("Eq. 8: photometric error of two constant 3x3 patches", "[losses]") {
                     Catch::Contains("photometric_error: a and b must have one shape"));
 }
 
-TEST_CASE("warped sources: identity and a one-pixel shift, image, occlusion and edges alike",
-          "[losses]") {
+TEST_CASE("warped sources: identity and a one-pixel shift, image and occlusion alike", "[losses]") {
   const int64_t H = 4, W = 6;
   dd::Generator gen(11);
   const Tensor src = Tensor::rand({1, 3, H, W}, gen);
@@ -77,19 +76,6 @@ TEST_CASE("warped sources: identity and a one-pixel shift, image, occlusion and 
     CHECK(sh.image.at({0, 1, 2, u}) == Approx(src.at({0, 1, 2, u + 1})).margin(1e-5));
   }
   for (int64_t q = 0; q < H * W; ++q) CHECK(sh.occluded.data()[q] == (q == 1 * W + 2 ? 1.f : 0.f));
-  // off_image: the image's area ends half a pixel past the outer centres (u = 5.5). The identity
-  // samples every centre, edges included: none is off. The shift by 1 puts the last column at
-  // u = 6, off the image; a shift by 0.4 puts it at 5.4, still on it, and 0.6 at 5.6, off it.
-  CHECK(dd::sum(id.off_image).item() == 0.f);
-  for (const double tx : {1.0, 0.4, 0.6}) {
-    const ddd::WarpedSource w_tx =
-        ddd::warp_source(src, O, depth, translation(tx), cam.K, cam.inv_K);
-    REQUIRE(w_tx.off_image.shape() == dd::Shape{1, 1, H, W});
-    for (int64_t q = 0; q < H * W; ++q) {
-      const bool last_column = q % W == W - 1;
-      CHECK(w_tx.off_image.data()[q] == (last_column && tx > 0.5 ? 1.f : 0.f));
-    }
-  }
   // No O given: nothing is occluded.
   const ddd::WarpedSource none =
       ddd::warp_source(src, Tensor(), depth, translation(1), cam.K, cam.inv_K);
@@ -99,6 +85,31 @@ TEST_CASE("warped sources: identity and a one-pixel shift, image, occlusion and 
   const Tensor full = ddd::full_resolution_depth(Tensor::full({1, 1, 2, 3}, 0.5f), H, W);
   REQUIRE(full.shape() == dd::Shape{1, 1, H, W});
   for (float x : full.to_vector()) CHECK(x == Approx(0.1998002).epsilon(1e-5));
+}
+
+TEST_CASE("warped sources: a sample more than half a pixel past the outer centres is off-image",
+          "[losses]") {
+  const int64_t H = 4, W = 6;
+  dd::Generator gen(11);
+  const Tensor src = Tensor::rand({1, 3, H, W}, gen);
+  const Cam cam(4, 2.5, 1.5, W, H);
+  const Tensor depth = Tensor::full({1, 1, H, W}, 4.f);
+  // t_x at D = 4, f = 4 moves every sample by t_x pixels. The image's area ends half a pixel past
+  // the outer centres (u = 5.5). The identity samples every centre, edges included: none is off.
+  // A shift by 1 puts the last column at u = 6, off the image; 0.4 at 5.4, still on it; 0.6 at
+  // 5.6, off it.
+  const ddd::WarpedSource id =
+      ddd::warp_source(src, Tensor(), depth, translation(0), cam.K, cam.inv_K);
+  CHECK(dd::sum(id.off_image).item() == 0.f);
+  for (const double tx : {1.0, 0.4, 0.6}) {
+    const ddd::WarpedSource w_tx =
+        ddd::warp_source(src, Tensor(), depth, translation(tx), cam.K, cam.inv_K);
+    REQUIRE(w_tx.off_image.shape() == dd::Shape{1, 1, H, W});
+    for (int64_t q = 0; q < H * W; ++q) {
+      const bool last_column = q % W == W - 1;
+      CHECK(w_tx.off_image.data()[q] == (last_column && tx > 0.5 ? 1.f : 0.f));
+    }
+  }
 }
 
 TEST_CASE("Eq. 9: M_a makes a new image per source, the target is untouched", "[losses]") {
@@ -189,7 +200,7 @@ TEST_CASE("automasking: a pixel where the identity error is lower is dropped", "
   CHECK(all.loss.item() == Approx(0.8f / 3).epsilon(1e-5));
 }
 
-TEST_CASE("off-image masking: the minimum takes the source on the image, Eq. S1 the visible one",
+TEST_CASE("off-image masking: the minimum takes the source on the image and Eq. S1 the visible one",
           "[losses]") {
   // Three pixels, two sources. Source a's errors 0.1, 0.1, 0.1 with pixels 1 and 2 off its image;
   // source b's 0.2, 0.2, 0.05 with pixel 2 off its image. Automasked minimum (identity errors 0.5
