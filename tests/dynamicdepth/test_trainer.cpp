@@ -411,6 +411,27 @@ TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented
   }
 }
 
+TEST_CASE("off_image_masking changes the photometric terms only", "[trainer]") {
+  // The mask enters the photometric minimum (prior) and Eq. S1 (multi-frame) and nothing else: the
+  // smoothness and consistency terms of one step are the same to the bit with it on and off, and
+  // every term stays finite. (Which photometric pixels it drops is checked in test_losses.cpp.)
+  Config c = tiny_config("unused");
+  c.batch_size = 2;
+  const data::Batch batch = first_training_batch(c);
+  Config on = c;
+  on.off_image_masking = true;
+  const auto with = step_terms(on, batch), without = step_terms(c, batch);
+  REQUIRE(with.size() == without.size());
+  for (const auto& [name, value] : with) {
+    INFO(name);
+    CHECK(std::isfinite(value));
+    if (name.find("reprojection") == std::string::npos && name.find("total") == std::string::npos)
+      CHECK(value == without.at(name));
+  }
+  CHECK(with.at("multi/reprojection") > 0.f);
+  CHECK(with.at("prior/reprojection") > 0.f);
+}
+
 TEST_CASE("split_file with {split} gives KITTI a frame list per split", "[trainer]") {
   // KITTI has no split folders: the name of a split reaches its frames only through "{split}".
   Config c;
