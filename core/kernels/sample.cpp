@@ -327,12 +327,16 @@ void compute_tile_avx512(const Perm& pm, const float* g, int64_t len, int64_t H,
 // x[idx[i]], x[idx[i] + 1] for 8 pixels, as 16 lanes. Eight 8-byte loads assembled by hand:
 // measured faster here than one 8-lane gather of doubles (vgatherdpd), by a third in the
 // 64-channel cost-volume warp.
+// The pairs start at any float, so the loads are the unaligned-typed _mm_loadu_si64 and the
+// builtin-backed _mm_loadh_pd: GCC's _mm_load_sd dereferences a double*, which is undefined (and
+// flagged by -fsanitize=alignment) at an address that is not a multiple of 8.
 inline __m512 load_pairs8(const float* xp, const int32_t* idx) {
-  auto at = [&](int i) { return reinterpret_cast<const double*>(xp + idx[i]); };
-  const __m128d p01 = _mm_loadh_pd(_mm_load_sd(at(0)), at(1));
-  const __m128d p23 = _mm_loadh_pd(_mm_load_sd(at(2)), at(3));
-  const __m128d p45 = _mm_loadh_pd(_mm_load_sd(at(4)), at(5));
-  const __m128d p67 = _mm_loadh_pd(_mm_load_sd(at(6)), at(7));
+  auto at = [&](int i) { return xp + idx[i]; };
+  auto two = [&](int i) {  // pairs i and i + 1 in one 16-byte lane
+    return _mm_loadh_pd(_mm_castsi128_pd(_mm_loadu_si64(at(i))),
+                        reinterpret_cast<const double*>(at(i + 1)));
+  };
+  const __m128d p01 = two(0), p23 = two(2), p45 = two(4), p67 = two(6);
   const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(p01), p23, 1);
   const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(p45), p67, 1);
   return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
@@ -403,11 +407,11 @@ void grid_grad_tile_avx512(const Perm& pm, const Tile& t, int64_t len, int64_t p
   }
 }
 
-// dst[0..1] += w[0..1] * d: one 8-byte load and store.
+// dst[0..1] += w[0..1] * d: one 8-byte load and store (unaligned-typed, as in load_pairs8).
 inline void add_pair(float* dst, const float* w, __m128 d) {
-  const __m128 cur = _mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(dst)));
-  const __m128 wv = _mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(w)));
-  _mm_store_sd(reinterpret_cast<double*>(dst), _mm_castps_pd(_mm_fmadd_ps(wv, d, cur)));
+  const __m128 cur = _mm_castsi128_ps(_mm_loadu_si64(dst));
+  const __m128 wv = _mm_castsi128_ps(_mm_loadu_si64(w));
+  _mm_storeu_si64(dst, _mm_castps_si128(_mm_fmadd_ps(wv, d, cur)));
 }
 
 // Input gradient of one tile over channels [c0, c1): the scatter-add into the dx planes, pixel by
