@@ -51,8 +51,12 @@ inline float round_small(float v) {
   constexpr float kShifter = 12582912.f;  // 1.5 * 2^23
   return (v + kShifter) - kShifter;
 }
-inline float clamp_arg(float x) {  // a NaN passes through (both compares are false)
-  return select_bits(x < kMinArg, kMinArg, select_bits(x > kMaxArg, kMaxArg, x));
+// x into [kMinArg, kMaxArg], and a NaN to 0: the callers return the NaN itself at the end, and
+// with 0 pow2's float-to-int conversion and shift stay defined (a NaN converts to INT_MIN on x86,
+// and shifting that left is undefined behaviour, which -fsanitize=undefined reports).
+inline float clamp_arg(float x) {
+  return select_bits(x != x, 0.f,
+                     select_bits(x < kMinArg, kMinArg, select_bits(x > kMaxArg, kMaxArg, x)));
 }
 
 // m * 2^n for n in [-126, 128]: n = 128 (x just below kMaxArg) is not a float's exponent, so a
