@@ -67,20 +67,8 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
   check_map(depth_t, source.shape(), "warp_source", "depth_t");
   if (occlusion.defined()) check_map(occlusion, source.shape(), "warp_source", "occlusion");
   const geometry::Warped w = geometry::warp(source, depth_t, T_ts, K, inv_K, Padding::Border);
-  WarpedSource out{w.image, Tensor(), w.grid, Tensor()};
+  WarpedSource out{w.image, Tensor(), w.grid};
   const int64_t B = source.size(0), H = source.size(2), W = source.size(3);
-  {
-    // align_corners=True puts the outer pixel centres at -1 and 1, so the image's edges (half a
-    // pixel beyond them) are at +-(1 + 1 / (W - 1)); a sample exactly at a centre is on the image
-    // even when rounding puts it a hair past.
-    NoGradGuard no_grad;
-    const Tensor g = w.grid.detach();
-    const float edge_x = 1.f + 1.f / float(std::max<int64_t>(W - 1, 1));
-    const float edge_y = 1.f + 1.f / float(std::max<int64_t>(H - 1, 1));
-    const Tensor off =
-        maximum(gt(abs(g.narrow(3, 0, 1)), edge_x), gt(abs(g.narrow(3, 1, 1)), edge_y));
-    out.off_image = off.reshape({B, 1, H, W});
-  }
   if (occlusion.defined()) {
     NoGradGuard no_grad;
     const Tensor o = grid_sample(occlusion.detach(), w.grid.detach(), Padding::Border, true);
@@ -91,16 +79,34 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
   return out;
 }
 
+Tensor off_image(const Tensor& grid) {
+  DD_CHECK(grid.defined() && grid.dim() == 4 && grid.size(3) == 2,
+           "off_image: grid must be [B, H, W, 2], got ",
+           grid.defined() ? grid.shape_str() : std::string("undefined"));
+  // align_corners=True puts the outer pixel centres at -1 and 1, so the image's edges (half a
+  // pixel beyond them) are at +-(1 + 1 / (W - 1)); a sample exactly at a centre is on the image
+  // even when rounding puts it a hair past.
+  NoGradGuard no_grad;
+  const Tensor g = grid.detach();
+  const int64_t B = g.size(0), H = g.size(1), W = g.size(2);
+  const float edge_x = 1.f + 1.f / float(std::max<int64_t>(W - 1, 1));
+  const float edge_y = 1.f + 1.f / float(std::max<int64_t>(H - 1, 1));
+  const Tensor off =
+      maximum(gt(abs(g.narrow(3, 0, 1)), edge_x), gt(abs(g.narrow(3, 1, 1)), edge_y));
+  return off.reshape({B, 1, H, W});
+}
+
 WarpedSource off_image_as_occluded(const WarpedSource& source) {
   WarpedSource out = source;
   NoGradGuard no_grad;
-  out.occluded = maximum(source.occluded.detach(), source.off_image.detach());
+  out.occluded = maximum(source.occluded.detach(), off_image(source.grid));
   return out;
 }
 
 Tensor off_image_penalised(const Tensor& error, const WarpedSource& source) {
-  check_map(source.off_image, error.shape(), "off_image_penalised", "off_image");
-  return error + source.off_image.detach() * 1e3f;
+  const Tensor off = off_image(source.grid);
+  check_map(off, error.shape(), "off_image_penalised", "the grid's off-image map");
+  return error + off * 1e3f;
 }
 
 Tensor mask_occluded(const Tensor& target, const Tensor& occluded) {

@@ -27,10 +27,9 @@ Tensor full_resolution_depth(const Tensor& disp, int64_t height, int64_t width,
                              float min_depth = 0.1f, float max_depth = 100.f);
 
 struct WarpedSource {
-  Tensor image;      // I_{t'->t} [B, C, H, W]: the source sampled at the target's projection
-  Tensor occluded;   // [B, 1, H, W], 0/1: the target pixel lands on O_{t'} (sample > 0.5)
-  Tensor grid;       // [B, H, W, 2]: where each target pixel was sampled (align_corners=True)
-  Tensor off_image;  // [B, 1, H, W], 0/1: the sample falls outside the source image's area
+  Tensor image;     // I_{t'->t} [B, C, H, W]: the source sampled at the target's projection
+  Tensor occluded;  // [B, 1, H, W], 0/1: the target pixel lands on O_{t'} (sample > 0.5)
+  Tensor grid;      // [B, H, W, 2]: where each target pixel was sampled (align_corners=True)
 };
 // source (I^d_{t'}) [B, C, H, W], occlusion (O_{t'}) [B, 1, H, W] or undefined (nothing occluded),
 // depth_t [B, 1, H, W], T_{t->t'}, K, inv_K [B, 4, 4] -> the warped source and its occlusion.
@@ -45,6 +44,9 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
 // landed on O. For Eq. S1 and M_a: `occluded` becomes occluded or off_image. For a per-pixel
 // minimum (automasking): the error there is raised by 1e3, above any real error (Eq. 8 is at most
 // 1), so the minimum takes the other source and the automask drops a pixel off both images.
+// off_image: grid [B, H, W, 2] (align_corners=True) -> [B, 1, H, W], 0/1: the sample falls
+// outside the source image's area (more than half a pixel past the outer pixel centres).
+Tensor off_image(const Tensor& grid);
 WarpedSource off_image_as_occluded(const WarpedSource& source);
 Tensor off_image_penalised(const Tensor& error, const WarpedSource& source);
 

@@ -100,14 +100,15 @@ TEST_CASE("warped sources: a sample more than half a pixel past the outer centre
   // 5.6, off it.
   const ddd::WarpedSource id =
       ddd::warp_source(src, Tensor(), depth, translation(0), cam.K, cam.inv_K);
-  CHECK(dd::sum(id.off_image).item() == 0.f);
+  CHECK(dd::sum(ddd::off_image(id.grid)).item() == 0.f);
   for (const double tx : {1.0, 0.4, 0.6}) {
     const ddd::WarpedSource w_tx =
         ddd::warp_source(src, Tensor(), depth, translation(tx), cam.K, cam.inv_K);
-    REQUIRE(w_tx.off_image.shape() == dd::Shape{1, 1, H, W});
+    const Tensor off = ddd::off_image(w_tx.grid);
+    REQUIRE(off.shape() == dd::Shape{1, 1, H, W});
     for (int64_t q = 0; q < H * W; ++q) {
       const bool last_column = q % W == W - 1;
-      CHECK(w_tx.off_image.data()[q] == (last_column && tx > 0.5 ? 1.f : 0.f));
+      CHECK(off.data()[q] == (last_column && tx > 0.5 ? 1.f : 0.f));
     }
   }
 }
@@ -141,7 +142,7 @@ TEST_CASE("Eq. 9: M_a makes a new image per source, the target is untouched", "[
     in_place.data()[c * H * W + 2 * W + 3] = 0.f;
   }
   const Tensor warped_next = Tensor::rand({1, 3, H, W}, gen, 0.2f, 0.9f);
-  ddd::WarpedSource next{warped_next, occ_next, Tensor(), Tensor()};
+  ddd::WarpedSource next{warped_next, occ_next, Tensor()};
   const Tensor eo_ours = ddd::occlusion_masked_error(I_t, next);
   const Tensor eo_authors = ddd::photometric_error(in_place, warped_next);
   // (1, 1) is visible for t+1, yet the in-place error there differs from ours.
@@ -206,8 +207,13 @@ TEST_CASE("off-image masking: the minimum takes the source on the image and Eq. 
   // source b's 0.2, 0.2, 0.05 with pixel 2 off its image. Automasked minimum (identity errors 0.5
   // everywhere): pixel 0 takes a (0.1), pixel 1 the on-image b (0.2, not a's 0.1), pixel 2 is off
   // both, its minimum is 0.05 + 1e3 > 0.5 and the automask drops it: loss (0.1 + 0.2) / 2 = 0.15.
+  // A 1x3 image's area ends at grid x = +-1.5 (half a pixel past the centres at -1, 0, 1): a
+  // pixel sampled at x = 0 is on it, at x = 2 off it (y = 0, on it).
   const auto source = [](const std::vector<float>& off) {
-    return ddd::WarpedSource{Tensor(), Tensor::zeros({1, 1, 1, 3}), Tensor(), map_of(off, 1, 3)};
+    std::vector<float> g;
+    for (float o : off) g.insert(g.end(), {o > 0.f ? 2.f : 0.f, 0.f});
+    return ddd::WarpedSource{Tensor(), Tensor::zeros({1, 1, 1, 3}),
+                             Tensor::from_vector(g, {1, 1, 3, 2})};
   };
   const ddd::WarpedSource a = source({0.f, 1.f, 1.f}), b = source({0.f, 0.f, 1.f});
   const Tensor e_a = map_of({0.1f, 0.1f, 0.1f}, 1, 3), e_b = map_of({0.2f, 0.2f, 0.05f}, 1, 3);
