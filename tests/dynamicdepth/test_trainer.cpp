@@ -413,10 +413,15 @@ TEST_CASE("multi_reprojection reliable drops D_t's photometric loss on augmented
 
 TEST_CASE("off_image_masking changes the photometric terms only", "[trainer]") {
   // The mask enters the photometric minimum (prior) and Eq. S1 (multi-frame) and nothing else: the
-  // smoothness and consistency terms of one step are the same to the bit with it on and off, and
-  // every term stays finite. (Which photometric pixels it drops is checked in test_losses.cpp.)
+  // smoothness and consistency terms of one step are the same to the bit with it on and off, the
+  // photometric ones differ, and every term stays finite. (Which pixels it drops is checked in
+  // test_losses.cpp.) An untrained net's poses move a pixel by well under one at depth 0.2, so
+  // nothing would fall off the image; at depth 0.002 the same poses move the edges off it.
   Config c = tiny_config("unused");
   c.batch_size = 2;
+  c.min_depth = 0.001;
+  c.min_depth_bin = 0.001;
+  c.initial_depth = 0.002;
   const data::Batch batch = first_training_batch(c);
   Config on = c;
   on.off_image_masking = true;
@@ -430,6 +435,8 @@ TEST_CASE("off_image_masking changes the photometric terms only", "[trainer]") {
   }
   CHECK(with.at("multi/reprojection") > 0.f);
   CHECK(with.at("prior/reprojection") > 0.f);
+  CHECK(with.at("prior/reprojection") != without.at("prior/reprojection"));
+  CHECK(with.at("multi/reprojection") != without.at("multi/reprojection"));
 }
 
 TEST_CASE("split_file with {split} gives KITTI a frame list per split", "[trainer]") {
