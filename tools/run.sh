@@ -5,6 +5,8 @@
 #   tools/run.sh test-slow   the tests labelled "slow"
 #   tools/run.sh test-portable  the fast tests on a build for CPUs without AVX-512 (x86-64-v3:
 #                            AVX2 + FMA), in build-x86-64-v3: the kernels' portable path
+#   tools/run.sh test-sanitize  the fast tests on a build with AddressSanitizer and
+#                            UndefinedBehaviorSanitizer (build-sanitize): any report fails the test
 #   tools/run.sh bench       Google Benchmark programs + the same work in PyTorch, ratio table
 #   tools/run.sh build       install + configure + build only
 #   tools/run.sh deps        install the Debian packages only
@@ -15,6 +17,7 @@ cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 BUILD_DIR=${BUILD_DIR:-$ROOT/build}
 JOBS=${JOBS:-$(nproc)}
+EXTRA_CMAKE_ARGS=()
 # Passive OpenMP waiting: spinning threads steal the second core from the data loader and from
 # other processes (a training step measured 3x slower under load with the default). bench leaves
 # the default so that both engines are timed as they ship.
@@ -50,8 +53,8 @@ configure_and_build() {
   ensure_packages "${BUILD_PACKAGES[@]}"
   local werror=()
   [ -n "${DD_WERROR:-}" ] && werror=(-DDD_WERROR="$DD_WERROR")
-  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DDD_MARCH="${DD_MARCH:-}" \
-    "${werror[@]}" >/dev/null
+  cmake -S "$ROOT" -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE="${BUILD_TYPE:-Release}" \
+    -DDD_MARCH="${DD_MARCH:-}" "${werror[@]}" "${EXTRA_CMAKE_ARGS[@]}" >/dev/null
   cmake --build "$BUILD_DIR" -j "$JOBS" "$@"
 }
 
@@ -76,6 +79,19 @@ case "$cmd" in
     configure_and_build
     cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -j "$JOBS" -LE slow "$@"
     ;;
+  test-sanitize)
+    # -O2 with the checks compiled in: what an optimised build does to the code is what they see.
+    # Leak checking is off: OpenCV's and libgomp's one-time allocations at exit are not ours.
+    # halt_on_error makes any undefined behaviour a non-zero exit, so a test that hits it fails.
+    BUILD_TYPE=RelWithDebInfo
+    BUILD_DIR=${SANITIZE_BUILD_DIR:-$ROOT/build-sanitize}
+    sanitize="-fsanitize=address,undefined -fno-omit-frame-pointer"
+    EXTRA_CMAKE_ARGS=(-DCMAKE_CXX_FLAGS="$sanitize" -DCMAKE_EXE_LINKER_FLAGS="$sanitize")
+    configure_and_build
+    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=0:abort_on_error=0}
+    export UBSAN_OPTIONS=${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}
+    cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -j "$JOBS" -LE slow "$@"
+    ;;
   bench)
     configure_and_build
     ensure_packages "${TORCH_PACKAGES[@]}"
@@ -89,7 +105,7 @@ case "$cmd" in
     "$BUILD_DIR/tools/ddepth" demo "$@"
     ;;
   *)
-    sed -n '2,12p' "$0"
+    sed -n '2,14p' "$0"
     exit 2
     ;;
 esac
