@@ -123,7 +123,10 @@ void tabulate_scalar(const float* q, int64_t n, int64_t H, int64_t W, TapTable& 
   for (int64_t i = 0; i < n; ++i) taps_at(q[2 * i], q[2 * i + 1], H, W, t, i);
 }
 
-// out[i] = inv_c sum_c |tgt[i, c] - warped_i[c]|.
+// out[i] = inv_c sum_c |tgt[i, c] - warped_i[c]|. The sum runs in kLanes partial sums, one per
+// channel c mod kLanes (Cp is a multiple of kLanes), added pairwise at the end: independent lanes
+// that GCC turns into vector code for the build's target. A single running sum stayed scalar
+// (the compiler may not reorder a float sum), 3.3 times the AVX-512 kernel's time on AVX2.
 void plane_forward_scalar(const float* tgt, const float* fsb, int64_t Cp, const TapTable& t,
                           int64_t n, float inv_c, float* out) {
   for (int64_t i = 0; i < n; ++i) {
@@ -131,11 +134,17 @@ void plane_forward_scalar(const float* tgt, const float* fsb, int64_t Cp, const 
     const float *q2 = fsb + t.o[2][i] * Cp, *q3 = fsb + t.o[3][i] * Cp;
     const float w0 = t.w[0][i], w1 = t.w[1][i], w2 = t.w[2][i], w3 = t.w[3][i];
     const float* ti = tgt + i * Cp;
-    float s = 0.f;
-    for (int64_t c = 0; c < Cp; ++c) {
-      s += std::fabs(ti[c] - ((w0 * q0[c] + w1 * q1[c]) + (w2 * q2[c] + w3 * q3[c])));
+    float s[kLanes] = {};
+    for (int64_t c0 = 0; c0 < Cp; c0 += kLanes) {
+      for (int64_t l = 0; l < kLanes; ++l) {
+        const int64_t c = c0 + l;
+        s[l] += std::fabs(ti[c] - ((w0 * q0[c] + w1 * q1[c]) + (w2 * q2[c] + w3 * q3[c])));
+      }
     }
-    out[i] = s * inv_c;
+    for (int64_t half = kLanes / 2; half > 0; half /= 2) {
+      for (int64_t l = 0; l < half; ++l) s[l] += s[l + half];
+    }
+    out[i] = s[0] * inv_c;
   }
 }
 
