@@ -8,6 +8,7 @@
 #include <cstring>
 #include <optional>
 
+#include "core/kernels/grid_sample_tile.h"
 #include "core/storage.h"
 
 // Forced inlining of the small per-pixel helpers: left out of line, GCC returned axis_taps' struct
@@ -52,22 +53,8 @@ namespace {
 // the scatter of the backward: half the memory operations of four single taps.
 // ---------------------------------------------------------------------------------------------
 
-// Output pixels whose tables are computed together (a multiple of 16, the SIMD width). 64 keeps
-// a tile's tables (3.3 KiB) in L1 and gives enough tiles to balance two threads at 32x104.
-constexpr int64_t kTile = 64;
-
-struct Tile {
-  int32_t base[kTile];  // plane offset of the block's top-left tap, by * W + bx
-  float wt[2 * kTile];  // per pixel: weights of the top pair (bx, bx + 1)
-  float wb[2 * kTile];  // per pixel: weights of the bottom pair
-  // Backward only. The per-axis weights a0, a1 of the block's two columns (rows) and their
-  // derivatives d0, d1 w.r.t. the grid coordinate (0 where the border clip is active):
-  // d(sample)/d(grid x) = sum over the block of ay.a[i] * ax.d[j] * x[i][j]. They do not depend
-  // on the channel, so the backward first sums dy * x[tap] over the channels and applies these
-  // once per pixel.
-  float ax_a0[kTile], ax_a1[kTile], ax_d0[kTile], ax_d1[kTile];
-  float ay_a0[kTile], ay_a1[kTile], ay_d0[kTile], ay_d1[kTile];
-};
+using grid_tile::kTile;
+using grid_tile::Tile;
 
 // PyTorch's unnormalisation (and border clip) of one coordinate g along an axis of `size` pixels.
 // Returns the source position; *dpos = d(position)/d(g), 0 where the border clip is active.
@@ -407,34 +394,6 @@ void grid_grad_tile_avx512(const Perm& pm, const Tile& t, int64_t len, int64_t p
   }
 }
 
-// dst[0..1] += w[0..1] * d: one 8-byte load and store (unaligned-typed, as in load_pairs8).
-inline void add_pair(float* dst, const float* w, __m128 d) {
-  const __m128 cur = _mm_castsi128_ps(_mm_loadu_si64(dst));
-  const __m128 wv = _mm_castsi128_ps(_mm_loadu_si64(w));
-  _mm_storeu_si64(dst, _mm_castps_si128(_mm_fmadd_ps(wv, d, cur)));
-}
-
-// Input gradient of one tile over channels [c0, c1): the scatter-add into the dx planes, pixel by
-// pixel (the blocks of neighbouring pixels overlap), each pair one 8-byte update. Pixels go in
-// the order 0, 4, 8, .., 1, 5, 9, ..: in a smooth warp the blocks of consecutive pixels overlap
-// by one float, and an 8-byte load that partially overlaps a store still in flight waits for it
-// (store-to-load forwarding serves exact matches only); pixels 4 apart do not overlap. Measured:
-// in pixel order this pass was 2.5 times slower on a smooth warp.
-void input_grad_tile_avx512(const Tile& t, int64_t len, int64_t p0, int64_t c0, int64_t c1,
-                            const float* dy_n, float* dx_n, int64_t HW, int64_t P, int64_t W) {
-  constexpr int64_t kStride = 4;
-  for (int64_t c = c0; c < c1; ++c) {
-    const float* dyp = dy_n + c * P + p0;
-    float* dxp = dx_n + c * HW;
-    for (int64_t start = 0; start < kStride; ++start) {
-      for (int64_t k = start; k < len; k += kStride) {
-        const __m128 d = _mm_set1_ps(dyp[k]);
-        add_pair(dxp + t.base[k], t.wt + 2 * k, d);
-        add_pair(dxp + t.base[k] + W, t.wb + 2 * k, d);
-      }
-    }
-  }
-}
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic pop
 #endif
@@ -453,6 +412,11 @@ void compute_tile(const GridProblem& q, const float* g, int64_t len, bool backwa
     compute_tile_avx512(pm, g, len, q.H, q.W, q.border, q.align_corners, backward, t);
     return;
   }
+#elif DD_GRID_AVX2
+  if (q.simd) {
+    grid_tile::compute_tile_avx2(g, len, q.H, q.W, q.border, q.align_corners, backward, t);
+    return;
+  }
 #endif
   (void)backward;  // the scalar tables are always complete
   compute_tile_scalar(g, len, q.H, q.W, q.border, q.align_corners, t);
@@ -466,6 +430,11 @@ void forward_tile(const GridProblem& q, const Tile& t, int64_t len, int64_t p0, 
     forward_tile_avx512(pm, t, len, p0, q.C, x_n, y_n, q.HW, q.P, q.W);
     return;
   }
+#elif DD_GRID_AVX2
+  if (q.simd) {
+    grid_tile::forward_tile_avx2(t, len, p0, q.C, x_n, y_n, q.HW, q.P, q.W);
+    return;
+  }
 #endif
   forward_tile_scalar(t, len, p0, q.C, x_n, y_n, q.HW, q.P, q.W >= 2 ? 1 : 0, q.H >= 2 ? q.W : 0);
 }
@@ -476,7 +445,13 @@ void backward_tile(const GridProblem& q, const Tile& t, int64_t len, int64_t p0,
   if (q.simd) {
     static const Perm pm;
     if (dg) grid_grad_tile_avx512(pm, t, len, p0, c0, c1, dy_n, x_n, dg, q.HW, q.P, q.W);
-    if (dx_n) input_grad_tile_avx512(t, len, p0, c0, c1, dy_n, dx_n, q.HW, q.P, q.W);
+    if (dx_n) grid_tile::input_grad_tile_pairs(t, len, p0, c0, c1, dy_n, dx_n, q.HW, q.P, q.W);
+    return;
+  }
+#elif DD_GRID_AVX2
+  if (q.simd) {
+    if (dg) grid_tile::grid_grad_tile_avx2(t, len, p0, c0, c1, dy_n, x_n, dg, q.HW, q.P, q.W);
+    if (dx_n) grid_tile::input_grad_tile_pairs(t, len, p0, c0, c1, dy_n, dx_n, q.HW, q.P, q.W);
     return;
   }
 #endif
@@ -486,14 +461,15 @@ void backward_tile(const GridProblem& q, const Tile& t, int64_t len, int64_t p0,
 
 GridProblem grid_problem(int64_t C, int64_t H, int64_t W, int64_t Ho, int64_t Wo, bool border,
                          bool align_corners) {
-  return GridProblem{C,
-                     H,
-                     W,
-                     H * W,
-                     Ho * Wo,
-                     border,
-                     align_corners,
-                     DD_SAMPLE_AVX512 && H >= 2 && W >= 2 && !testing::g_scalar_only};
+  return GridProblem{
+      C,
+      H,
+      W,
+      H * W,
+      Ho * Wo,
+      border,
+      align_corners,
+      (DD_SAMPLE_AVX512 || DD_GRID_AVX2) && H >= 2 && W >= 2 && !testing::g_scalar_only};
 }
 
 // ---------------------------------------------------------------------------------------------

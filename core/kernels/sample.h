@@ -7,7 +7,8 @@
 //
 // Every kernel uses both cores at batch 1 as well as batch 4, and no backward races:
 //  - grid_sample splits output pixels into tiles of 64: the 2x2 block and weights of each pixel
-//    are computed once per tile (16 pixels at a time with AVX-512) and reused for every channel,
+//    are computed once per tile (16 pixels at a time with AVX-512, 8 with AVX2 + FMA:
+//    grid_sample_avx2.cpp) and reused for every channel,
 //    whose loop is then two 8-byte loads and 4 multiply-adds per output. Its input gradient is a
 //    scatter-add, made race-free by splitting whole images between threads when the batch
 //    allows it, otherwise by splitting channels (each thread owns its dx planes; the small grid
@@ -65,7 +66,7 @@ void upsample_bilinear2d_backward(const float* dy, float* dx, int64_t N, int64_t
 
 namespace testing {
 // Tests only: true makes grid_sample take its portable scalar loops (the path of builds without
-// AVX-512 and of images 1 pixel high or wide) so that they are tested on this machine too.
+// AVX2 + FMA and of images 1 pixel high or wide) so that they are tested on this machine too.
 void set_sample_scalar_only(bool on);
 }  // namespace testing
 
