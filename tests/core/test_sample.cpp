@@ -169,7 +169,7 @@ TEST_CASE("grid_sample kernels match the naive loop (both paddings, both align_c
   const int64_t H = 5, W = 7, Ho = 9, Wo = 23;
   for (int threads : {1, 2, 3}) {
     Threads scope(threads);
-    ScalarOnly scalar(threads == 3);  // the portable loops too (the AVX-512 ones otherwise)
+    ScalarOnly scalar(threads == 3);  // the scalar loops too (the AVX-512 or AVX2 ones otherwise)
     // Batch 2 (whole images per thread at 1 and 2 threads), batch 1 with 3 channels (private dx
     // buffers), batch 1 with 16 channels (split by channel), batch 3 (private dx, images shared).
     for (auto [N, C] : {std::pair<int64_t, int64_t>{2, 3}, {1, 3}, {1, 16}, {3, 3}}) {
