@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "core/kernels/exp.h"  // select_bits
 #include "core/storage.h"
 
 #if defined(__AVX512F__)
@@ -149,7 +150,10 @@ void plane_forward_scalar(const float* tgt, const float* fsb, int64_t Cp, const 
 }
 
 // dt[i, c] += gs_i sign(tgt[i, c] - warped_i[c]), gs_i = g[i] inv_c; if dfsb, the scatter of
-// -gs_i sign(...) into the four taps of voxel i.
+// -gs_i sign(...) into the four taps of voxel i. kLanes channels at a time, with the signs in a
+// small array, the sign as bit blends (select_bits, exp.h: a ?: stays a branch on AVX2) and the
+// taps' test outside the channel loop, so that the loops vectorise; as one scalar loop the
+// x86-64-v3 build's cost-volume backward took 25 times the AVX-512 kernel's time.
 void plane_backward_scalar(const float* tgt, const float* fsb, int64_t Cp, const TapTable& t,
                            int64_t n, const float* g, float inv_c, float* dt, float* dfsb) {
   for (int64_t i = 0; i < n; ++i) {
@@ -160,14 +164,20 @@ void plane_backward_scalar(const float* tgt, const float* fsb, int64_t Cp, const
     const float w0 = t.w[0][i], w1 = t.w[1][i], w2 = t.w[2][i], w3 = t.w[3][i];
     const float* ti = tgt + i * Cp;
     float* di = dt + i * Cp;
-    for (int64_t c = 0; c < Cp; ++c) {
-      const float d = ti[c] - ((w0 * q0[c] + w1 * q1[c]) + (w2 * q2[c] + w3 * q3[c]));
-      const float s = d > 0.f ? gs : (d < 0.f ? -gs : 0.f);
-      di[c] += s;
-      if (dfsb) {
-        for (int j = 0; j < 4; ++j) {
-          if (t.w[j][i] != 0.f) dfsb[t.o[j][i] * Cp + c] -= t.w[j][i] * s;
-        }
+    for (int64_t c0 = 0; c0 < Cp; c0 += kLanes) {
+      float sign_gs[kLanes];  // gs sign(d): +gs, -gs or 0 (the subgradient of |.| at 0)
+      for (int64_t l = 0; l < kLanes; ++l) {
+        const int64_t c = c0 + l;
+        const float d = ti[c] - ((w0 * q0[c] + w1 * q1[c]) + (w2 * q2[c] + w3 * q3[c]));
+        sign_gs[l] = select_bits(d > 0.f, gs, 0.f) - select_bits(d < 0.f, gs, 0.f);
+        di[c] += sign_gs[l];
+      }
+      if (!dfsb) continue;
+      for (int j = 0; j < 4; ++j) {
+        const float w = t.w[j][i];
+        if (w == 0.f) continue;  // outside the image (offset 0 stands in for it)
+        float* r = dfsb + t.o[j][i] * Cp + c0;
+        for (int64_t l = 0; l < kLanes; ++l) r[l] -= w * sign_gs[l];
       }
     }
   }
