@@ -81,14 +81,13 @@ case "$cmd" in
     ;;
   test-sanitize)
     # -O2 with the checks compiled in: what an optimised build does to the code is what they see.
-    # Leak checking is off: OpenCV's and libgomp's one-time allocations at exit are not ours.
-    # halt_on_error makes any undefined behaviour a non-zero exit, so a test that hits it fails.
+    # AddressSanitizer (leaks included) fails a program at its first report by default;
+    # halt_on_error does the same for undefined behaviour, so a test that hits either fails.
     BUILD_TYPE=RelWithDebInfo
     BUILD_DIR=${SANITIZE_BUILD_DIR:-$ROOT/build-sanitize}
     sanitize="-fsanitize=address,undefined -fno-omit-frame-pointer"
     EXTRA_CMAKE_ARGS=(-DCMAKE_CXX_FLAGS="$sanitize" -DCMAKE_EXE_LINKER_FLAGS="$sanitize")
     configure_and_build
-    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=0:abort_on_error=0}
     export UBSAN_OPTIONS=${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}
     cd "$BUILD_DIR" && ctest --output-on-failure --no-label-summary -j "$JOBS" -LE slow "$@"
     ;;
