@@ -1,6 +1,8 @@
 // GCC 12 reports false -Wmaybe-uninitialized inside Eigen's AVX-512 packet code (a known GCC/Eigen
-// issue); it is silenced for this file only, which holds no uninitialised state of its own.
+// issue; at -O2, as in the sanitizer build, the same placeholders are reported as -Wuninitialized);
+// both are silenced for this file only, which holds no uninitialised state of its own.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 
 #include "core/kernels/matmul.h"
 
