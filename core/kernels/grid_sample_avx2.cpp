@@ -10,15 +10,13 @@
 
 #include <algorithm>
 
+#include "core/kernels/simd.h"  // even8, odd8
+
 namespace dd::kernels::grid_tile {
 
 namespace {
 
-// The pairs start at any float, so the loads and stores are the unaligned-typed _mm_loadu_si64 /
-// _mm_storeu_si64 and the builtin-backed _mm_loadh_pd: GCC's _mm_load_sd dereferences a double*,
-// undefined at an address that is not a multiple of 8 (found by -fsanitize=alignment).
-
-// dst[0..1] += w[0..1] * d: one 8-byte load and store.
+// dst[0..1] += w[0..1] * d: one 8-byte load and store, unaligned-typed as load_two_pairs.
 inline void add_pair(float* dst, const float* w, __m128 d) {
   const __m128 cur = _mm_castsi128_ps(_mm_loadu_si64(dst));
   const __m128 wv = _mm_castsi128_ps(_mm_loadu_si64(w));
@@ -71,15 +69,8 @@ inline void store_first(float* p, int64_t n, __m256 v) {
   }
 }
 
-// Lanes 0, 2, .., 14 (even) or 1, 3, .., 15 (odd) of the 16 floats (a, b).
-inline __m256 even8(__m256 a, __m256 b) {
-  const __m256 s = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));  // a0 a2 b0 b2 | a4 a6 b4 b6
-  return _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)));
-}
-inline __m256 odd8(__m256 a, __m256 b) {
-  const __m256 s = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
-  return _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)));
-}
+using simd::even8;
+using simd::odd8;
 
 // Stores the interleaving a0 b0 a1 b1 .. a7 b7 at dst[0 .. 2n) (n <= 8 pixels).
 inline void store_pairs(float* dst, int64_t n, __m256 a, __m256 b) {
@@ -91,11 +82,7 @@ inline void store_pairs(float* dst, int64_t n, __m256 a, __m256 b) {
 
 // x[idx[i]], x[idx[i] + 1] for 4 pixels, as 8 lanes.
 inline __m256 load_pairs4(const float* xp, const int32_t* idx) {
-  auto two = [&](int i) {  // pairs i and i + 1 in one 16-byte lane
-    return _mm_loadh_pd(_mm_castsi128_pd(_mm_loadu_si64(xp + idx[i])),
-                        reinterpret_cast<const double*>(xp + idx[i + 1]));
-  };
-  return _mm256_castpd_ps(_mm256_insertf128_pd(_mm256_castpd128_pd256(two(0)), two(2), 1));
+  return _mm256_castpd_ps(load_four_pairs(xp, idx));
 }
 
 // The top and bottom pairs of 8 pixels k.. .

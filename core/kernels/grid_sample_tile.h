@@ -17,6 +17,9 @@
 #else
 #define DD_GRID_AVX2 0
 #endif
+#if DD_GRID_FMA_PAIRS
+#include <immintrin.h>
+#endif
 
 namespace dd::kernels::grid_tile {
 
@@ -41,6 +44,21 @@ struct Tile {
 };
 
 #if DD_GRID_FMA_PAIRS
+// x[idx[0]], x[idx[0] + 1], x[idx[1]], x[idx[1] + 1]: two pixels' pairs of taps, one 8-byte load
+// each. The pairs start at any float, so the loads are the unaligned-typed _mm_loadu_si64 and the
+// builtin-backed _mm_loadh_pd: GCC's _mm_load_sd dereferences a double*, which is undefined (and
+// flagged by -fsanitize=alignment) at an address that is not a multiple of 8.
+inline __m128d load_two_pairs(const float* xp, const int32_t* idx) {
+  return _mm_loadh_pd(_mm_castsi128_pd(_mm_loadu_si64(xp + idx[0])),
+                      reinterpret_cast<const double*>(xp + idx[1]));
+}
+// The pairs of four pixels, as 8 floats. Assembled by hand from 8-byte loads: measured faster than
+// a gather of doubles (vgatherdpd), by a third in the 64-channel cost-volume warp (AVX-512).
+inline __m256d load_four_pairs(const float* xp, const int32_t* idx) {
+  return _mm256_insertf128_pd(_mm256_castpd128_pd256(load_two_pairs(xp, idx)),
+                              load_two_pairs(xp, idx + 2), 1);
+}
+
 // Input gradient of one tile over channels [c0, c1): dx_n[c][base + tap] += weight * dy (the
 // scatter-add, pixel by pixel, each row of a block one 8-byte update). W >= 2, H >= 2.
 void input_grad_tile_pairs(const Tile& t, int64_t len, int64_t p0, int64_t c0, int64_t c1,

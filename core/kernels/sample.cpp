@@ -311,21 +311,10 @@ void compute_tile_avx512(const Perm& pm, const float* g, int64_t len, int64_t H,
   }
 }
 
-// x[idx[i]], x[idx[i] + 1] for 8 pixels, as 16 lanes. Eight 8-byte loads assembled by hand:
-// measured faster here than one 8-lane gather of doubles (vgatherdpd), by a third in the
-// 64-channel cost-volume warp.
-// The pairs start at any float, so the loads are the unaligned-typed _mm_loadu_si64 and the
-// builtin-backed _mm_loadh_pd: GCC's _mm_load_sd dereferences a double*, which is undefined (and
-// flagged by -fsanitize=alignment) at an address that is not a multiple of 8.
+// x[idx[i]], x[idx[i] + 1] for 8 pixels, as 16 lanes (grid_sample_tile.h: eight 8-byte loads).
 inline __m512 load_pairs8(const float* xp, const int32_t* idx) {
-  auto at = [&](int i) { return xp + idx[i]; };
-  auto two = [&](int i) {  // pairs i and i + 1 in one 16-byte lane
-    return _mm_loadh_pd(_mm_castsi128_pd(_mm_loadu_si64(at(i))),
-                        reinterpret_cast<const double*>(at(i + 1)));
-  };
-  const __m128d p01 = two(0), p23 = two(2), p45 = two(4), p67 = two(6);
-  const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(p01), p23, 1);
-  const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(p45), p67, 1);
+  const __m256d lo = grid_tile::load_four_pairs(xp, idx),
+                hi = grid_tile::load_four_pairs(xp, idx + 4);
   return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
 }
 

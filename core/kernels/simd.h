@@ -185,6 +185,11 @@ DD_SIMD_INLINE __m256 even8(__m256 a, __m256 b) {
   const __m256 s = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));  // a0 a2 b0 b2 | a4 a6 b4 b6
   return _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)));
 }
+// The odd lanes: a1 a3 a5 a7 b1 b3 b5 b7.
+DD_SIMD_INLINE __m256 odd8(__m256 a, __m256 b) {
+  const __m256 s = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));  // a1 a3 b1 b3 | a5 a7 b5 b7
+  return _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)));
+}
 DD_SIMD_INLINE f32x16 even_lanes(f32x16 lo, f32x16 hi) {
   return {even8(lo.lo, lo.hi), even8(hi.lo, hi.hi)};
 }
