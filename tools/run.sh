@@ -83,6 +83,7 @@ case "$cmd" in
     # -O2 with the checks compiled in: what an optimised build does to the code is what they see.
     # AddressSanitizer (leaks included) fails a program at its first report by default;
     # halt_on_error does the same for undefined behaviour, so a test that hits either fails.
+    DD_WERROR=ON
     BUILD_TYPE=RelWithDebInfo
     BUILD_DIR=${SANITIZE_BUILD_DIR:-$ROOT/build-sanitize}
     sanitize="-fsanitize=address,undefined -fno-omit-frame-pointer"
