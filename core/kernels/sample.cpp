@@ -388,7 +388,7 @@ void grid_grad_tile_avx512(const Perm& pm, const Tile& t, int64_t len, int64_t p
 #endif
 #endif  // DD_SAMPLE_AVX512
 
-// One problem's geometry and the path it takes: the 16-wide kernels need 2x2 blocks (H, W >= 2).
+// One problem's geometry and the path it takes: the vector kernels need 2x2 blocks (H, W >= 2).
 struct GridProblem {
   int64_t C, H, W, HW, P;
   bool border, align_corners, simd;
