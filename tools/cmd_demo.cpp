@@ -5,7 +5,8 @@
 //   4. fits the seven real KITTI frames (copied into data/kitti_tiny with their licence before
 //      anything else, so that a missing folder fails at once) without their depth, starting from
 //      the synthetic weights, and scores the result against the LiDAR;
-//   5. writes outputs/demo/: metrics.json, tables.md, the curves and the panels.
+//   5. writes outputs/demo/: metrics.json, tables.md, the curves and the panels, and judges the
+//      results against the targets (dynamicdepth/demo_targets.h).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -16,6 +17,7 @@
 #include "core/file_io.h"
 #include "core/progress.h"
 #include "dynamicdepth/breakdown.h"
+#include "dynamicdepth/demo_targets.h"
 #include "dynamicdepth/eval_panels.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/report.h"
@@ -65,7 +67,12 @@ struct DemoArgs {
   std::string kitti = "../shared/data/kitti_tiny", kitti_copy = "data/kitti_tiny";
   bool kitti_given = false;  // --kitti on the command line: its folder must exist
   int64_t kitti_steps = 60;
+  double started_at = -1;  // --started-at: when the whole job began, seconds since the epoch
 };
+
+double seconds_since_epoch() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
 
 // The file in the copy of the KITTI frames that says where they were copied from, so that a
 // --kitti naming other frames replaces the copy instead of being ignored.
@@ -132,9 +139,18 @@ Command add_demo(CLI::App& app) {
   app.add_option("--kitti-steps", a->kitti_steps, "fitting steps on the KITTI frames")
       ->capture_default_str()
       ->check(at_least(1));
+  app.add_option("--started-at", a->started_at,
+                 "when the whole job began, in seconds since the epoch (tools/run.sh demo passes "
+                 "the moment before it installs and builds), so that the 30-minute target counts "
+                 "them; without it that target is not judged");
   return [a, kitti]() {
     a->kitti_given = kitti->count() > 0;
     const auto start = std::chrono::steady_clock::now();
+    if (a->started_at >= 0) {
+      const double now = seconds_since_epoch();
+      DD_CHECK(a->started_at <= now + 1, "--started-at ", a->started_at, " is later than now (",
+               now, "): it is the job's start in seconds since the epoch");
+    }
     // 0. What the demo needs from outside, checked before twenty minutes of rendering and training
     //    rather than after them: the training config and the KITTI frames to fit (copied now).
     Config config = load_config(a->config);
@@ -209,12 +225,24 @@ Command add_demo(CLI::App& app) {
     j["seconds"] = seconds;  // of this call: a rerun that reuses its earlier work is quick
     j["reused"] = reused;
     j["config"] = nlohmann::ordered_json::parse(config_to_json(config));
+    DemoTiming timing;
+    timing.seconds = seconds;
+    if (a->started_at >= 0) {
+      timing.seconds = seconds_since_epoch() - a->started_at;
+      timing.from_job_start = true;
+      j["seconds_job"] = timing.seconds;  // install and build included
+    }
+    timing.reused = reused;
+    const auto targets = demo_targets(se.final_depth, se.prior, se.baseline, timing);
+    j["targets"] = nlohmann::ordered_json::parse(targets_json(targets));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
     const std::string tables =
         "## Synthetic street, test split\n\n" + format_report(synth_rows, TableFormat::Markdown) +
         "\n" + breakdown.tables(TableFormat::Markdown) +
         "\n## KITTI drive 0023, 7 frames fitted without depth (Garg crop)\n\n" +
-        format_report(kitti_rows, TableFormat::Markdown);
+        format_report(kitti_rows, TableFormat::Markdown) +
+        "\n## Against the targets (synthetic test split)\n\n" +
+        format_targets(targets, TableFormat::Markdown);
     write_file_atomic(a->out + "/tables.md", tables);
     for (const char* curve : {"loss_curves.png", "val_curves.png", "val_rmse_curves.png"}) {
       const fs::path from = fs::path(config.out_dir) / curve;
@@ -226,6 +254,8 @@ Command add_demo(CLI::App& app) {
                 breakdown.tables(TableFormat::Text).c_str());
     std::printf("\nKITTI (7 real frames, fitted without depth, scored against LiDAR):\n%s",
                 format_report(kitti_rows, TableFormat::Text).c_str());
+    std::printf("\nAgainst the targets (synthetic test split):\n%s",
+                format_targets(targets, TableFormat::Text).c_str());
     std::printf(
         "\n[demo] done in %.0f s. Results: %s/metrics.json, %s/tables.md, %s/panels/, "
         "%s/loss_curves.png\n",

@@ -101,8 +101,10 @@ case "$cmd" in
     # The main job (tools/cmd_demo.cpp): render the synthetic street, train, evaluate, fit the real
     # KITTI frames, write outputs/demo/. A rerun reuses the data and resumes an unfinished training.
     # Only the program is built: the tests and benchmarks would take minutes of the demo's 30.
+    # --started-at: the demo judges the 30-minute target from here, install and build included.
+    started=$(date +%s.%N)
     configure_and_build --target ddepth
-    "$BUILD_DIR/tools/ddepth" demo "$@"
+    "$BUILD_DIR/tools/ddepth" demo --started-at "$started" "$@"
     ;;
   *)
     sed -n '2,14p' "$0"

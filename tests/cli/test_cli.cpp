@@ -6,6 +6,7 @@
 #include <sys/wait.h>  // WIFEXITED, WEXITSTATUS of pclose
 
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -612,12 +613,16 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   TinyRun t;
   // From a folder without data/: the demo makes what it needs (the KITTI copy included). The
   // frames to fit are the three KITTI raw frames of the data tests, in kitti_tiny's layout.
-  const auto demo = [&](const std::string& config) {
+  const auto demo = [&](const std::string& config, const std::string& more = "") {
     return ddepth("demo --data synth --config " + config +
-                      " --kitti '" DD_TEST_DATA_DIR "/kitti_raw' --kitti-steps 1 --out out",
+                      " --kitti '" DD_TEST_DATA_DIR "/kitti_raw' --kitti-steps 1 --out out" + more,
                   t.dir.path());
   };
-  const Run r = demo("tiny.json");
+  // As tools/run.sh passes it: the job began (here: 5 s) before this program.
+  const double started =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() -
+      5;
+  const Run r = demo("tiny.json", " --started-at " + std::to_string(started));
   INFO(r.output);
   REQUIRE(r.status == 0);
   const auto m = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
@@ -629,6 +634,19 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   }
   CHECK(std::isfinite(m["kitti_abs_rel"].get<double>()));
   CHECK(m["seconds"].get<double>() > 0);
+  CHECK(m["seconds_job"].get<double>() >= m["seconds"].get<double>() + 5);
+  // The four targets, judged: accuracy, dynamic objects, baseline, time (demo_targets.h). The
+  // time is not judged, since the data were rendered before (TinyRun) and reused.
+  REQUIRE(m["targets"].size() == 4);
+  CHECK(m["targets"][0]["target"] == "synthetic Abs Rel of D_t at most 0.150");
+  CHECK(m["targets"][0]["met"].is_boolean());
+  CHECK(m["targets"][3]["met"].is_null());
+  CHECK(m["targets"][3]["measured"].get<std::string>().find("reused synthetic data synth") !=
+        std::string::npos);
+  CHECK(says(r, "Against the targets (synthetic test split):"));
+  CHECK(says(r, "synthetic Abs Rel of D_t at most 0.150: "));
+  CHECK(dd_test::read_all(t.dir.path() / "out/tables.md").find("## Against the targets") !=
+        std::string::npos);
   CHECK(fs::exists(t.dir.path() / "data/kitti_tiny"));
   CHECK(fs::exists(t.dir.path() / "out/tables.md"));
   CHECK(count_files(t.dir.path() / "out/panels", ".png") > 0);
@@ -697,5 +715,12 @@ TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") 
                        t.dir.path());
   CHECK(k.status != 0);
   CHECK(says(k, "--kitti-steps: must be >= 1, got 0"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+  // A job start in the future (a mistyped --started-at) would make the time target meaningless.
+  const Run s = ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR
+                       "/kitti_raw' --started-at 99999999999 --out out",
+                       t.dir.path());
+  CHECK(s.status != 0);
+  CHECK(says(s, "--started-at 1e+11 is later than now"));
   CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
 }
