@@ -87,6 +87,7 @@ DemoTarget time_target(const DemoTiming& timing) {
                  "demo passes --started-at)";
   } else {
     t.measured = minutes(timing.seconds);
+    if (timing.threads > 0) t.measured += " on " + std::to_string(timing.threads) + " threads";
     t.met = timing.seconds <= kMaxSeconds;
   }
   return t;

@@ -32,6 +32,7 @@ struct DemoTiming {
   double seconds = 0;           // from the job's start (or this program's, without --started-at)
   bool from_job_start = false;  // --started-at given: install and build are included
   std::vector<std::string> reused;  // earlier work this run kept (then the time is not the job's)
+  int threads = 0;                  // the threads it ran on, quoted with the time (0: unknown)
 };
 
 struct DemoTarget {

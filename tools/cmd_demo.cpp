@@ -7,6 +7,7 @@
 //      the synthetic weights, and scores the result against the LiDAR;
 //   5. writes outputs/demo/: metrics.json, tables.md, the curves and the panels, and judges the
 //      results against the targets (dynamicdepth/demo_targets.h).
+#include <omp.h>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -233,6 +234,7 @@ Command add_demo(CLI::App& app) {
       j["seconds_job"] = timing.seconds;  // install and build included
     }
     timing.reused = reused;
+    timing.threads = omp_get_max_threads();
     const auto targets = demo_targets(se.final_depth, se.prior, se.baseline, timing);
     j["targets"] = nlohmann::ordered_json::parse(targets_json(targets));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");

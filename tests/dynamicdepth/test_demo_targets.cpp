@@ -46,6 +46,10 @@ TEST_CASE("demo targets: the README's demo run meets two of the four", "[demo_ta
   CHECK(t[2].measured == "0.207 against 0.614; largest share 0.427 (D_t, dynamic)");
   CHECK(t[3].met == true);  // 1337 s <= 1800 s
   CHECK(t[3].measured == "1337 s (22.3 min)");
+  DemoTiming two = whole_job(1337);
+  two.threads = 2;
+  CHECK(demo_targets(result(0.2, 0.4), result(0.2, 0.4), result(1, 1), two)[3].measured ==
+        "1337 s (22.3 min) on 2 threads");
 }
 
 TEST_CASE("demo targets: where each threshold lies", "[demo_targets]") {
