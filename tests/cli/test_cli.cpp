@@ -709,18 +709,19 @@ TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") 
   CHECK(says(c, "missing.json"));
   CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
   CHECK_FALSE(fs::exists(t.dir.path() / "data/kitti_tiny"));
+  // With the config and the frames in place, an option that is wrong: refused before rendering.
+  const auto refused = [&](const std::string& option) {
+    const Run run =
+        ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR "/kitti_raw' " +
+                   option + " --out out",
+               t.dir.path());
+    INFO(run.output);
+    CHECK(run.status != 0);
+    CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+    return run;
+  };
   // No fitting steps: refused at once, not after the training with keys the user never set.
-  const Run k = ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR
-                       "/kitti_raw' --kitti-steps 0 --out out",
-                       t.dir.path());
-  CHECK(k.status != 0);
-  CHECK(says(k, "--kitti-steps: must be >= 1, got 0"));
-  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+  CHECK(says(refused("--kitti-steps 0"), "--kitti-steps: must be >= 1, got 0"));
   // A job start in the future (a mistyped --started-at) would make the time target meaningless.
-  const Run s = ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR
-                       "/kitti_raw' --started-at 99999999999 --out out",
-                       t.dir.path());
-  CHECK(s.status != 0);
-  CHECK(says(s, "--started-at 1e+11 is later than now"));
-  CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
+  CHECK(says(refused("--started-at 99999999999"), "--started-at 1e+11 is later than now"));
 }
