@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/format.h"
 
 namespace dd::dynamicdepth {
 
@@ -19,12 +20,6 @@ std::string range_name(double lo, double hi) {
 std::string band_name(double lo, double hi) {
   char buf[48];
   std::snprintf(buf, sizeof buf, "cols %g-%g%%", 100 * lo, 100 * hi);
-  return buf;
-}
-
-std::string fixed4(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.4f", v);
   return buf;
 }
 
@@ -197,8 +192,9 @@ std::string format_breakdown(const std::string& title, const std::vector<Breakdo
     char line[160];
     if (md) {
       std::snprintf(line, sizeof line, "| %s | %s | %s | %s | %+.4f | %lld |\n", r.name.c_str(),
-                    fixed4(r.share).c_str(), fixed4(r.abs_rel).c_str(),
-                    fixed4(r.contribution).c_str(), r.log_ratio, static_cast<long long>(r.pixels));
+                    format_fixed(r.share, 4).c_str(), format_fixed(r.abs_rel, 4).c_str(),
+                    format_fixed(r.contribution, 4).c_str(), r.log_ratio,
+                    static_cast<long long>(r.pixels));
     } else {
       std::snprintf(line, sizeof line, "%-12s | %6.4f | %7.4f | %7.4f | %+11.4f | %8lld\n",
                     r.name.c_str(), r.share, r.abs_rel, r.contribution, r.log_ratio,

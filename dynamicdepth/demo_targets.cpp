@@ -3,15 +3,11 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
+#include "core/format.h"
+
 namespace dd::dynamicdepth {
 
 namespace {
-
-std::string fixed3(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.3f", v);
-  return buf;
-}
 
 std::string minutes(double seconds) {
   char buf[48];
@@ -27,8 +23,8 @@ std::string joined(const std::vector<std::string>& items) {
 
 DemoTarget accuracy_target(const EvalResult& final_depth) {
   DemoTarget t;
-  t.target = "synthetic Abs Rel of D_t at most " + fixed3(kMaxAbsRel);
-  t.measured = fixed3(final_depth.all.abs_rel);
+  t.target = "synthetic Abs Rel of D_t at most " + format_fixed(kMaxAbsRel, 3);
+  t.measured = format_fixed(final_depth.all.abs_rel, 3);
   t.met = final_depth.all.abs_rel <= kMaxAbsRel;
   return t;
 }
@@ -40,7 +36,8 @@ DemoTarget dynamic_target(const EvalResult& final_depth, const EvalResult& prior
     t.measured = "no test image has ground truth on a dynamic object";
     return t;
   }
-  t.measured = fixed3(final_depth.dynamic.abs_rel) + " against " + fixed3(prior.dynamic.abs_rel);
+  t.measured = format_fixed(final_depth.dynamic.abs_rel, 3) + " against " +
+               format_fixed(prior.dynamic.abs_rel, 3);
   t.met = final_depth.dynamic.abs_rel < prior.dynamic.abs_rel;
   return t;
 }
@@ -51,7 +48,7 @@ DemoTarget baseline_target(const EvalResult& final_depth, const EvalResult& prio
                            const EvalResult& baseline) {
   DemoTarget t;
   t.target = "D_t and D^pr far better than the constant baseline (Abs Rel at most " +
-             fixed3(kMaxShareOfBaseline) + " of its, all pixels and dynamic objects)";
+             format_fixed(kMaxShareOfBaseline, 3) + " of its, all pixels and dynamic objects)";
   struct Pair {
     const char* what;
     double ours, base;
@@ -69,8 +66,9 @@ DemoTarget baseline_target(const EvalResult& final_depth, const EvalResult& prio
     const double share = p.base > 0 ? p.ours / p.base : 1.0;
     if (worst == nullptr || share > worst_share) worst = &p, worst_share = share;
   }
-  t.measured = fixed3(final_depth.all.abs_rel) + " against " + fixed3(baseline.all.abs_rel) +
-               "; largest share " + fixed3(worst_share) + " (" + worst->what + ")";
+  t.measured = format_fixed(final_depth.all.abs_rel, 3) + " against " +
+               format_fixed(baseline.all.abs_rel, 3) + "; largest share " +
+               format_fixed(worst_share, 3) + " (" + worst->what + ")";
   t.met = worst_share <= kMaxShareOfBaseline;
   return t;
 }

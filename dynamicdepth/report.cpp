@@ -6,6 +6,7 @@
 #include <set>
 
 #include "core/error.h"
+#include "core/format.h"
 
 namespace dd::dynamicdepth {
 
@@ -15,12 +16,6 @@ const std::array<const char*, DepthMetrics::kCount> kTextColumns = {
     "Abs Rel", "Sq Rel", "RMSE", "RMSE log", "d<1.25", "d<1.25^2", "d<1.25^3"};
 const std::array<const char*, DepthMetrics::kCount> kMarkdownColumns = {
     "Abs Rel", "Sq Rel", "RMSE", "RMSE log", "δ<1.25", "δ<1.25²", "δ<1.25³"};
-
-std::string fixed3(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.3f", v);
-  return buf;
-}
 
 std::string pad(const std::string& s, size_t width, bool right) {
   if (s.size() >= width) return s;
@@ -33,8 +28,8 @@ std::string heading(const ReportRow& first, bool dynamic) {
   std::string h = dynamic ? "Dynamic objects (Table 2): " + std::to_string(r.images_dynamic) +
                                 " images with dynamic ground truth"
                           : "All pixels (Table 1): " + std::to_string(r.images) + " images";
-  h += ", median scaling ratio " + fixed3(r.ratio_mean) + " +- " + fixed3(r.ratio_std) + " (" +
-       first.name + ")";
+  h += ", median scaling ratio " + format_fixed(r.ratio_mean, 3) + " +- " +
+       format_fixed(r.ratio_std, 3) + " (" + first.name + ")";
   if (r.images_without_gt > 0)
     h += ", " + std::to_string(r.images_without_gt) + " without valid ground truth skipped";
   return h;
@@ -64,7 +59,7 @@ std::string format_table(const std::vector<ReportRow>& rows, bool dynamic, Table
     for (const ReportRow& row : rows) {
       const DepthMetrics& m = dynamic ? row.result.dynamic : row.result.all;
       out += "| " + row.name + " |";
-      for (double v : m.values()) out += " " + fixed3(v) + " |";
+      for (double v : m.values()) out += " " + format_fixed(v, 3) + " |";
       out += "\n";
     }
     return out;
@@ -77,7 +72,7 @@ std::string format_table(const std::vector<ReportRow>& rows, bool dynamic, Table
   for (const ReportRow& row : rows) {
     const DepthMetrics& m = dynamic ? row.result.dynamic : row.result.all;
     std::string line = pad(row.name, name_width, false);
-    for (double v : m.values()) line += " | " + pad(fixed3(v), 8, true);
+    for (double v : m.values()) line += " | " + pad(format_fixed(v, 3), 8, true);
     out += line + "\n";
   }
   return out;

@@ -13,6 +13,7 @@
 
 #include "core/autograd.h"
 #include "core/file_io.h"
+#include "core/format.h"
 #include "core/kernels/simd.h"
 #include "core/profile.h"
 #include "core/progress.h"
@@ -44,14 +45,6 @@ class InterruptScope {
  private:
   void (*previous_)(int);
 };
-
-std::string fixed(double v, int digits) {
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(digits);
-  s << v;
-  return s.str();
-}
 
 namespace fs = std::filesystem;
 
@@ -448,11 +441,11 @@ TrainSummary Trainer::run() {
         // Samples/s, the total and each net's photometric term (every term is in log.jsonl).
         const double secs =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-        std::string suffix = fixed(double(steps_this_run * config_.batch_size) / secs, 1) +
-                             " samples/s  loss " + fixed(r.total.item(), 4);
+        std::string suffix = format_fixed(double(steps_this_run * config_.batch_size) / secs, 1) +
+                             " samples/s  loss " + format_fixed(r.total.item(), 4);
         for (const auto& [name, t] : r.terms)
           if (name.find("reprojection") != std::string::npos)
-            suffix += " " + name.substr(0, name.find('/')) + " " + fixed(t.item(), 4);
+            suffix += " " + name.substr(0, name.find('/')) + " " + format_fixed(t.item(), 4);
         bar->update(position_.step, suffix);
       }
       if (position_.step % config_.val_every == 0) validate(position_.step);
@@ -482,9 +475,10 @@ TrainSummary Trainer::run() {
     const std::string text =
         "# Where a training step's time goes\n\n" + std::to_string(profiled_steps) +
         " steps (steps " + std::to_string(position_.step - profiled_steps + 1) + "-" +
-        std::to_string(position_.step) + "), " + fixed(profiled_seconds * 1e3 / profiled_steps, 1) +
-        " ms a step of wall time, " + std::to_string(config_.threads) + " threads, " +
-        simd::instruction_set() + " kernels, convolutions in " + config_.conv_precision +
+        std::to_string(position_.step) + "), " +
+        format_fixed(profiled_seconds * 1e3 / profiled_steps, 1) + " ms a step of wall time, " +
+        std::to_string(config_.threads) + " threads, " + simd::instruction_set() +
+        " kernels, convolutions in " + config_.conv_precision +
         ". Times are exclusive (an op called inside another is charged to itself); "
         "'(backward)' is the op's backward closure and the ops it calls.\n\n" +
         profile::markdown_table(profile::rows(), profiled_seconds, profiled_steps) +
