@@ -48,7 +48,8 @@ DemoTarget baseline_target(const EvalResult& final_depth, const EvalResult& prio
                            const EvalResult& baseline) {
   DemoTarget t;
   t.target = "D_t and D^pr far better than the constant baseline (Abs Rel at most " +
-             format_fixed(kMaxShareOfBaseline, 3) + " of its, all pixels and dynamic objects)";
+             format_fixed(kMaxShareOfBaseline, 3) +
+             " times the baseline's, on all pixels and on dynamic objects)";
   struct Pair {
     const char* what;
     double ours, base;
@@ -64,7 +65,10 @@ DemoTarget baseline_target(const EvalResult& final_depth, const EvalResult& prio
   for (const Pair& p : pairs) {
     // A baseline with no error cannot be beaten by a share of it: count that as share 1.
     const double share = p.base > 0 ? p.ours / p.base : 1.0;
-    if (worst == nullptr || share > worst_share) worst = &p, worst_share = share;
+    if (worst == nullptr || share > worst_share) {
+      worst = &p;
+      worst_share = share;
+    }
   }
   t.measured = format_fixed(final_depth.all.abs_rel, 3) + " against " +
                format_fixed(baseline.all.abs_rel, 3) + "; largest share " +
