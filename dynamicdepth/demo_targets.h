@@ -36,7 +36,7 @@ struct DemoTiming {
 };
 
 struct DemoTarget {
-  std::string target;       // what is wanted, e.g. "synthetic Abs Rel of D_t at most 0.15"
+  std::string target;       // what is wanted, e.g. "synthetic Abs Rel of D_t at most 0.150"
   std::string measured;     // what this run measured, with the numbers it compared
   std::optional<bool> met;  // empty: not judged (the reason is in `measured`)
 };

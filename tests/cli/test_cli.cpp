@@ -709,19 +709,20 @@ TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") 
   CHECK(says(c, "missing.json"));
   CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
   CHECK_FALSE(fs::exists(t.dir.path() / "data/kitti_tiny"));
-  // With the config and the frames in place, an option that is wrong: refused before rendering.
-  const auto refused = [&](const std::string& option) {
+  // With the config and the frames in place, an option that is wrong: refused before rendering,
+  // with `message`.
+  const auto refused = [&](const std::string& option, const std::string& message) {
     const Run run =
         ddepth("demo --data fresh --config tiny.json --kitti '" DD_TEST_DATA_DIR "/kitti_raw' " +
                    option + " --out out",
                t.dir.path());
     INFO(run.output);
     CHECK(run.status != 0);
+    CHECK(says(run, message));
     CHECK_FALSE(fs::exists(t.dir.path() / "fresh"));
-    return run;
   };
   // No fitting steps: refused at once, not after the training with keys the user never set.
-  CHECK(says(refused("--kitti-steps 0"), "--kitti-steps: must be >= 1, got 0"));
+  refused("--kitti-steps 0", "--kitti-steps: must be >= 1, got 0");
   // A job start in the future (a mistyped --started-at) would make the time target meaningless.
-  CHECK(says(refused("--started-at 99999999999"), "--started-at 1e+11 is later than now"));
+  refused("--started-at 99999999999", "--started-at 1e+11 is later than now");
 }
