@@ -17,7 +17,6 @@
 #include <omp.h>
 
 #include <algorithm>
-#include <cstdlib>
 #include <cstring>
 
 #include "core/error.h"
@@ -166,31 +165,10 @@ struct Fp32Kernel {
 };
 
 // C [m, width] (+)= A [m, R] * Bpanel [R, width], width in 1..64: one packed panel, all rows.
-// EXPERIMENT (reverted in the next commit; docs/BENCHMARKS.md section 11): DD_KSUB=S cuts the
-// reduction into sub-blocks of S rows so that a piece of the B panel stays in L1 across the
-// row blocks.
-int64_t experiment_ksub() {
-  static const int64_t v = [] {
-    const char* e = std::getenv("DD_KSUB");
-    return e ? std::atoll(e) : int64_t(0);
-  }();
-  return v;
-}
-
 template <bool AT>
 void gemm_panel(int64_t m, int64_t width, int64_t R, const float* a, int64_t lda, const float* b,
                 float* c, int64_t ldc, bool accumulate, const float* bias) {
-  const int64_t sub = experiment_ksub();
-  if (sub <= 0 || R <= sub || m <= 12) {
-    panel_runner::run<Fp32Kernel, AT>(m, width, R, a, lda, b, c, ldc, accumulate, bias);
-    return;
-  }
-  for (int64_t r0 = 0; r0 < R; r0 += sub) {
-    const int64_t rr = std::min(sub, R - r0);
-    panel_runner::run<Fp32Kernel, AT>(m, width, rr, AT ? a + r0 * lda : a + r0, lda,
-                                      b + r0 * kPanel, c, ldc, accumulate || r0 > 0,
-                                      r0 + rr == R ? bias : nullptr);
-  }
+  panel_runner::run<Fp32Kernel, AT>(m, width, R, a, lda, b, c, ldc, accumulate, bias);
 }
 
 // ---------------------------------------------------------------------------------------------
