@@ -36,7 +36,7 @@ struct Edge {
 };
 
 struct Node {
-  const char* name;
+  const char* name = "";  // the op, for profiles and error messages
   std::vector<Edge> inputs;
   Shape out_shape;  // the shape the incoming gradient must have
   BackwardFn backward;

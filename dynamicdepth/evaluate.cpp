@@ -27,6 +27,7 @@ ModelEvaluation evaluate_model(
   model.eval();
   NoGradGuard no_grad;
   Evaluator final_eval(options), prior_eval(options), baseline_eval(options);
+  PoseEvaluator pose_eval;
   const int64_t n = std::min(dataset.size(), max_samples);
   std::unique_ptr<ProgressBar> bar;
   if (progress) bar = std::make_unique<ProgressBar>("eval", n, "img");
@@ -45,7 +46,20 @@ ModelEvaluation evaluate_model(
     const Tensor S_prev = masks ? batch.masks.select(1, 0).contiguous() : Tensor();
     const Tensor S_t = masks ? batch.masks.select(1, t).contiguous() : Tensor();
     const Prediction p = model.predict(prev, target, S_prev, S_t, batch.intrinsics);
-    final_eval.add_batch(batch, p.depth);
+    std::vector<double> depth_ratio(size_t(batch.size), 0.0);  // 0: no depth in that image
+    for_each_sample_with_depth(
+        batch, p.depth, "evaluate",
+        [&](int64_t b, const Tensor& pred, const Tensor& gt, const Tensor& mask) {
+          const ImageEval e = final_eval.add(pred, gt, mask);
+          if (e.n_valid > 0) depth_ratio[size_t(b)] = e.ratio;
+        });
+    if (batch.has_poses.defined()) {
+      std::vector<bool> has_pose(size_t(batch.size));
+      for (int64_t b = 0; b < batch.size; ++b) has_pose[size_t(b)] = batch.has_poses.at({b}) > 0.5f;
+      // gt_poses[:, 0] is T_{t->t-1}: frame offsets {-1, 0}.
+      pose_eval.add_batch(p.pose_prev, batch.gt_poses.select(1, 0).contiguous(), has_pose,
+                          depth_ratio);
+    }
     prior_eval.add_batch(batch, p.depth_prior);
     for (int64_t b = 0; b < batch.size; ++b) {
       if (!batch.depth_gt[b].defined()) continue;
@@ -61,6 +75,7 @@ ModelEvaluation evaluate_model(
   out.final_depth = final_eval.result();
   out.prior = prior_eval.result();
   out.baseline = baseline_eval.result();
+  out.pose = pose_eval.result();
   out.samples = n;
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return out;

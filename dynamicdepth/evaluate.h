@@ -9,6 +9,7 @@
 #include "dynamicdepth/data/dataset.h"
 #include "dynamicdepth/metrics.h"
 #include "dynamicdepth/model.h"
+#include "dynamicdepth/pose_metrics.h"
 
 namespace dd::dynamicdepth {
 
@@ -19,6 +20,9 @@ EvalOptions eval_protocol(const std::string& dataset);
 
 struct ModelEvaluation {
   EvalResult final_depth, prior, baseline;
+  // The pose net's T_{t->t-1} against the samples' ground-truth poses (pose_metrics.h), with
+  // D_t's depth ratio per image; pairs == 0 when the data set has no poses.
+  PoseResult pose;
   int64_t samples = 0;
   double seconds = 0;
 };

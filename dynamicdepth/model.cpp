@@ -363,6 +363,7 @@ Prediction DynamicDepthModel::predict(const Tensor& prev, const Tensor& target,
                                   float(config.max_depth));
   p.argmin_depth = mf.cost_volume.argmin_depth;
   p.confidence = mf.cost_volume.confidence;
+  p.pose_prev = T_prev;
   return p;
 }
 

@@ -40,6 +40,7 @@ struct Prediction {
   Tensor lookup;                    // I^d_{t-1} (or I_{t-1} without DOMD) [B, 3, H, W]
   Tensor visible, occluded;         // V_{t-1}, O_{t-1} [B, 1, H, W] (zeros without DOMD)
   Tensor argmin_depth, confidence;  // of the cost volume, [B, 1, H/4, W/4]
+  Tensor pose_prev;                 // T_{t->t-1} of the pose net [B, 4, 4]
   bool used_domd = false;
 };
 

@@ -136,6 +136,7 @@ std::shared_ptr<data::Dataset> open_dataset(const Config& c, const std::string& 
   base.height = c.height;
   base.offsets = training ? std::vector<int>{-1, 0, 1} : std::vector<int>{-1, 0};
   base.load_depth = !training;
+  base.poses_if_present = !training;  // the evaluation scores the pose net where it can
   if (training) {
     base.augment = data::AugmentOptions::training();
     if (!c.color_jitter) base.augment.colour_prob = 0;

@@ -223,6 +223,8 @@ Command add_demo(CLI::App& app) {
     j["kitti_baseline_abs_rel"] = ke.baseline.all.abs_rel;
     j["kitti"] = nlohmann::ordered_json::parse(report_json(kitti_rows));
     j["breakdown"] = nlohmann::ordered_json::parse(breakdown.json());
+    j["pose"] = nlohmann::ordered_json::parse(pose_json(se.pose));
+    j["kitti_pose"] = nlohmann::ordered_json::parse(pose_json(ke.pose));
     j["seconds"] = seconds;  // of this call: a rerun that reuses its earlier work is quick
     j["reused"] = reused;
     j["config"] = nlohmann::ordered_json::parse(config_to_json(config));
@@ -238,11 +240,16 @@ Command add_demo(CLI::App& app) {
     const auto targets = demo_targets(se.final_depth, se.prior, se.baseline, timing);
     j["targets"] = nlohmann::ordered_json::parse(targets_json(targets));
     write_file_atomic(a->out + "/metrics.json", j.dump(2) + "\n");
+    // The pose net against the renderer's poses and KITTI's GPS/IMU (oxts).
+    const std::string synth_pose_title = "The pose net's T_{t->t-1} against the renderer's poses";
+    const std::string kitti_pose_title = "The pose net's T_{t->t-1} against the GPS/IMU (oxts)";
     const std::string tables =
         "## Synthetic street, test split\n\n" + format_report(synth_rows, TableFormat::Markdown) +
-        "\n" + breakdown.tables(TableFormat::Markdown) +
+        "\n" + breakdown.tables(TableFormat::Markdown) + "\n" +
+        format_pose_table(se.pose, synth_pose_title, true) +
         "\n## KITTI drive 0023, 7 frames fitted without depth (Garg crop)\n\n" +
-        format_report(kitti_rows, TableFormat::Markdown) +
+        format_report(kitti_rows, TableFormat::Markdown) + "\n" +
+        format_pose_table(ke.pose, kitti_pose_title, true) +
         "\n## Against the targets (synthetic test split)\n\n" +
         format_targets(targets, TableFormat::Markdown);
     write_file_atomic(a->out + "/tables.md", tables);
@@ -251,11 +258,13 @@ Command add_demo(CLI::App& app) {
       if (fs::exists(from))
         fs::copy_file(from, fs::path(a->out) / curve, fs::copy_options::overwrite_existing);
     }
-    std::printf("\nSynthetic street, test split:\n%s\n%s",
+    std::printf("\nSynthetic street, test split:\n%s\n%s\n%s",
                 format_report(synth_rows, TableFormat::Text).c_str(),
-                breakdown.tables(TableFormat::Text).c_str());
-    std::printf("\nKITTI (7 real frames, fitted without depth, scored against LiDAR):\n%s",
-                format_report(kitti_rows, TableFormat::Text).c_str());
+                breakdown.tables(TableFormat::Text).c_str(),
+                format_pose_table(se.pose, synth_pose_title, false).c_str());
+    std::printf("\nKITTI (7 real frames, fitted without depth, scored against LiDAR):\n%s\n%s",
+                format_report(kitti_rows, TableFormat::Text).c_str(),
+                format_pose_table(ke.pose, kitti_pose_title, false).c_str());
     std::printf("\nAgainst the targets (synthetic test split):\n%s",
                 format_targets(targets, TableFormat::Text).c_str());
     std::printf(

@@ -108,6 +108,11 @@ Command add_eval(CLI::App& app) {
     const auto rows = dynamicdepth::standard_rows(e.final_depth, e.prior, e.baseline);
     std::string text = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Text);
     std::string markdown = dynamicdepth::format_report(rows, dynamicdepth::TableFormat::Markdown);
+    if (e.pose.pairs > 0) {
+      const std::string title = "The pose net's T_{t->t-1} against the ground truth";
+      text += "\n" + dynamicdepth::format_pose_table(e.pose, title, false);
+      markdown += "\n" + dynamicdepth::format_pose_table(e.pose, title, true);
+    }
     if (a->breakdown) {
       std::vector<dynamicdepth::NamedBreakdown> sets = breakdown.sets();
       text += "\n" + breakdown.tables(dynamicdepth::TableFormat::Text);
@@ -132,6 +137,8 @@ Command add_eval(CLI::App& app) {
     std::printf("%s", text.c_str());
     // The rows (report.h's layout), and what produced them.
     nlohmann::ordered_json j = nlohmann::ordered_json::parse(dynamicdepth::report_json(rows));
+    if (e.pose.pairs > 0)
+      j["pose"] = nlohmann::ordered_json::parse(dynamicdepth::pose_json(e.pose));
     j["dynamic_masks"] = masks;
     j["checkpoint"] = a->checkpoint;
     j["split"] = a->split;

@@ -49,6 +49,10 @@ struct DatasetOptions {
   MaskOptions masks;
   bool load_depth = false;  // ground-truth depth (each data set says where it comes from)
   bool load_poses = false;  // ground-truth poses
+  // Without load_poses: the ground-truth poses of the samples that have them (synthetic:
+  // poses.txt; KITTI: the oxts packets and calib_imu_to_velo.txt), none for the others (the
+  // evaluation scores the pose net where it can). A file that is there but unreadable still fails.
+  bool poses_if_present = false;
 };
 
 // ---- what opening resolves (public so that tools and tests can inspect it) ----

@@ -402,13 +402,22 @@ KittiRawDataset::KittiRawDataset(const KittiOptions& o) : Dataset("kitti", o), k
              ": missing file");
       }
     }
-    if (o.load_poses) {
+    auto oxts_path = [&](int64_t n) {
+      return (drive_dir / "oxts" / "data" / (frame_name(n) + ".txt")).string();
+    };
+    // poses_if_present: this sample's poses only if the drive has the files they come from.
+    auto poses_present = [&]() {
+      if (!fs::is_regular_file(root / date / "calib_imu_to_velo.txt", ec) ||
+          !fs::is_regular_file(root / date / "calib_velo_to_cam.txt", ec))
+        return false;
+      for (int off : o.offsets)
+        if (!fs::is_regular_file(oxts_path(r.frame + off), ec)) return false;
+      return true;
+    };
+    if (o.load_poses || (o.poses_if_present && poses_present())) {
       const Eigen::Matrix4d imu_to_cam =
           imu_to_camera(camera, rigid_of(velo_to_cam, date, "calib_velo_to_cam.txt"),
                         rigid_of(imu_to_velo, date, "calib_imu_to_velo.txt"));
-      auto oxts_path = [&](int64_t n) {
-        return (drive_dir / "oxts" / "data" / (frame_name(n) + ".txt")).string();
-      };
       std::vector<OxtsPacket> packets;
       for (int off : o.offsets) packets.push_back(oxts_of(oxts_path(r.frame + off)));
       const std::string first = oxts_path(0);

@@ -113,8 +113,8 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
                                    in["fy"].get<double>(), in["cy"].get<double>()};
 
     std::vector<Eigen::Matrix4d> poses;
-    if (o.load_poses) {
-      const std::string ppath = (dir / "poses.txt").string();
+    const std::string ppath = (dir / "poses.txt").string();
+    if (o.load_poses || (o.poses_if_present && fs::is_regular_file(ppath, ec))) {
       if (!fs::is_regular_file(ppath, ec)) fail(listed + ppath + ": missing file");
       std::ifstream f(ppath);
       int line_no = 0;
@@ -183,7 +183,7 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
         }
         if (with_moving) f.instances = (dir / "instance" / frame_png(t + off)).string();
         s.frames.push_back(f);
-        if (o.load_poses) s.cam_to_world.push_back(poses[size_t(t + off)]);
+        if (!poses.empty()) s.cam_to_world.push_back(poses[size_t(t + off)]);
       }
       s.moving_instances = moving;
       if (o.load_depth) {

@@ -270,6 +270,10 @@ TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tab
   CHECK(m["protocol"] == "synth (auto)");
   CHECK(m["max_samples"] == 1000000);
   CHECK(m["config"]["width"] == 64);
+  // The pose net against the renderer's poses: every one of the 4 samples has one.
+  CHECK(m["pose"]["pairs"] == 4);
+  CHECK(std::isfinite(m["pose"]["rotation_deg_mean"].get<double>()));
+  CHECK(says(r, "The pose net's T_{t->t-1} against the ground truth"));
   // Pictures next to the numbers: --panels' default 4, one per sample of the 4.
   CHECK(count_files(t.dir.path() / "ev/panels", ".png") == 4);
   CHECK(fs::exists(t.dir.path() / "ev/panels/test_3.png"));
@@ -633,6 +637,11 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
     CHECK(std::isfinite(m[row]["abs_rel_dynamic"].get<double>()));
   }
   CHECK(std::isfinite(m["kitti_abs_rel"].get<double>()));
+  // The pose net against the renderer's poses (each of the 4 test samples) and the KITTI
+  // frames' oxts (frames 1 and 2 of 3 have a t-1).
+  CHECK(m["pose"]["pairs"] == 4);
+  CHECK(m["kitti_pose"]["pairs"] == 2);
+  CHECK(says(r, "The pose net's T_{t->t-1} against the GPS/IMU (oxts)"));
   CHECK(m["seconds"].get<double>() > 0);
   CHECK(m["seconds_job"].get<double>() >= m["seconds"].get<double>() + 5);
   // The four targets, judged: accuracy, dynamic objects, baseline, time (demo_targets.h). The

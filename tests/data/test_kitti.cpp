@@ -474,6 +474,14 @@ TEST_CASE("kitti: missing depth, scans, masks and oxts fail at open", "[kitti][e
                     Catch::Contains("kitti: oxts record ") &&
                         Catch::Contains("oxts/data/0000000000.txt: missing file"));
   o.load_poses = false;
+  {
+    // poses_if_present: a drive without oxts opens, and its samples have no poses.
+    KittiOptions maybe = o;
+    maybe.poses_if_present = true;
+    const KittiRawDataset ds(maybe);
+    dd::Generator rng(0);
+    CHECK_FALSE(ds.get(0, rng).has_poses);
+  }
   o.masks.dir = (tmp.path() / "masks").string();
   CHECK_THROWS_WITH(KittiRawDataset(o),
                     "kitti: mask " + o.masks.dir +

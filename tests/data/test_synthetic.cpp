@@ -288,10 +288,28 @@ TEST_CASE("synthetic: bad layouts fail at open with the file named", "[synthetic
   CHECK_THROWS_WITH(SyntheticDataset(o), "synthetic: poses " +
                                              (tmp.path() / "seq_000/poses.txt").string() +
                                              ": has 1 poses, the manifest says 4 frames");
+  // poses_if_present reads a poses.txt that is there, so a broken one still fails.
+  o.load_poses = false;
+  o.poses_if_present = true;
+  CHECK_THROWS_WITH(SyntheticDataset(o), Catch::Contains("has 1 poses, the manifest says 4"));
+  o.load_poses = true;
+  o.poses_if_present = false;
   fs::remove(tmp.path() / "seq_000/poses.txt");
   CHECK_THROWS_WITH(SyntheticDataset(o),
                     "synthetic: manifest " + manifest + " lists seq_000, but " +
                         (tmp.path() / "seq_000/poses.txt").string() + ": missing file");
+  {
+    // Without poses.txt, poses_if_present opens the set: seq_000's samples (frames 1 and 2 of
+    // 4, split "all") have no poses, seq_001's have theirs.
+    SyntheticOptions maybe = o;
+    maybe.load_poses = false;
+    maybe.poses_if_present = true;
+    const SyntheticDataset ds(maybe);
+    REQUIRE(ds.size() == 4);
+    dd::Generator rng(0);
+    CHECK_FALSE(ds.get(0, rng).has_poses);
+    CHECK(ds.get(2, rng).has_poses);
+  }
   // A sequence folder that is not there, a split that is not there, a broken manifest.
   fs::remove_all(tmp.path() / "seq_000");
   CHECK_THROWS_WITH(SyntheticDataset(o), "synthetic: manifest " + manifest +
