@@ -113,6 +113,71 @@ TEST_CASE("warped sources: a sample more than half a pixel past the outer centre
   }
 }
 
+TEST_CASE(
+    "pose_gradient static: the gated warp keeps the grid and moves the pose by the gated "
+    "pixels only",
+    "[losses]") {
+  const int64_t H = 5, W = 7;
+  dd::Generator gen(23);
+  const Tensor target = Tensor::rand({1, 3, H, W}, gen, 0.2f, 0.8f);
+  const Tensor source = Tensor::rand({1, 3, H, W}, gen, 0.2f, 0.8f);
+  const Cam cam(5, 3, 2, W, H);
+  const Tensor depth0 = Tensor::rand({1, 1, H, W}, gen, 3.f, 5.f);
+  // The pose learns from the left three columns only (as from the pixels outside S_t).
+  Tensor gate = Tensor::zeros({1, 1, H, W});
+  for (int64_t q = 0; q < H * W; ++q) gate.data()[q] = q % W < 3 ? 1.f : 0.f;
+  // A motion off the pixel grid in both directions (a pure x translation would sample every row
+  // exactly at its centre, where bilinear sampling has a kink in y and finite differences fail).
+  Eigen::Matrix4d motion = Eigen::Matrix4d::Identity();
+  motion.topLeftCorner<3, 3>() =
+      Eigen::AngleAxisd(0.02, Eigen::Vector3d(0.3, 1, 0.2).normalized()).toRotationMatrix();
+  motion.topRightCorner<3, 1>() = Eigen::Vector3d(0.37, 0.13, 0.05);
+  struct Grads {
+    std::vector<float> grid, depth, pose;
+  };
+  // The L1 error (gamma 0: each pixel's error depends on its own sample alone) summed over the
+  // pixels `weight` keeps, through the gated or the plain warp.
+  const auto run = [&](bool gated, const Tensor& weight) {
+    Tensor depth = depth0.clone(), T = geo::to_tensor({motion});
+    depth.set_requires_grad();
+    T.set_requires_grad();
+    const ddd::WarpedSource w =
+        gated ? ddd::warp_source_pose_gated(source, depth, T, cam.K, cam.inv_K, gate)
+              : ddd::warp_source(source, Tensor(), depth, T, cam.K, cam.inv_K);
+    dd::sum(ddd::photometric_error(target, w.image, 0.f) * weight).backward();
+    return Grads{w.grid.to_vector(), depth.grad().to_vector(), T.grad().to_vector()};
+  };
+  const Tensor ones = Tensor::ones({1, 1, H, W});
+  const Grads gated = run(true, ones), plain = run(false, ones), plain_left = run(false, gate);
+  // The grid's value is the plain warp's to the bit: the pose term is P(T) - P(T') = 0 exactly.
+  CHECK(gated.grid == plain.grid);
+  // The depth learns from every pixel, as through the plain warp.
+  REQUIRE(gated.depth.size() == plain.depth.size());
+  for (size_t i = 0; i < plain.depth.size(); ++i)
+    CHECK(gated.depth[i] == Approx(plain.depth[i]).margin(1e-6));
+  // The pose's gradient is that of the error over the gated pixels alone (plain warp, error
+  // weighted by the gate); over all pixels it differs (the right four columns count there).
+  // With SSIM a pixel's error depends on its neighbours' samples too: the gate is on the samples,
+  // so a gated sample teaches the pose through every window it is in.
+  bool differs = false;
+  for (size_t i = 0; i < 16; ++i) {
+    CHECK(gated.pose[i] == Approx(plain_left.pose[i]).margin(1e-6));
+    differs = differs || std::abs(gated.pose[i] - plain.pose[i]) > 1e-3f;
+  }
+  CHECK(differs);
+  // A gate of ones is the plain warp, gradients included, so the finite differences of its value
+  // check it (the gated warp's pose gradient is meant to differ from them elsewhere).
+  Tensor depth = depth0.clone(), T = geo::to_tensor({motion});
+  depth.set_requires_grad();
+  T.set_requires_grad();
+  dd::test::check_gradients(
+      [&](const std::vector<Tensor>& x) {
+        return ddd::photometric_error(
+            target, ddd::warp_source_pose_gated(source, x[0], x[1], cam.K, cam.inv_K, ones).image);
+      },
+      {depth, T}, 1e-3, 2e-3, 2e-2);
+}
+
 TEST_CASE("Eq. 9: M_a makes a new image per source, the target is untouched", "[losses]") {
   // Pixel (1, 1) is occluded for t-1, pixel (2, 3) for t+1. Ours: M_a(I_t, O_prev) is black only at
   // (1, 1), M_a(I_t, O_next) only at (2, 3), and I_t keeps its values. The authors' code zeroes the
