@@ -86,7 +86,6 @@ const std::map<std::string, Field>& schema() {
       {"loss_switching", field(&Config::loss_switching)},
       {"loss_masking", field(&Config::loss_masking)},
       {"off_image_masking", field(&Config::off_image_masking)},
-      {"pose_gradient", field(&Config::pose_gradient)},
       {"joint_training", field(&Config::joint_training)},
       {"lr", field(&Config::lr)},
       {"epochs", field(&Config::epochs)},
@@ -219,8 +218,6 @@ void validate(const Config& c) {
            c.photometric_scales, "'");
   DD_CHECK(c.bins_momentum >= 0 && c.bins_momentum < 1,
            "config: 'bins_momentum' must be in [0, 1), got ", c.bins_momentum);
-  DD_CHECK(c.pose_gradient == "all" || c.pose_gradient == "static",
-           "config: 'pose_gradient' must be all or static, got '", c.pose_gradient, "'");
   DD_CHECK(c.multi_reprojection == "all" || c.multi_reprojection == "reliable" ||
                c.multi_reprojection == "consistent",
            "config: 'multi_reprojection' must be all, reliable or consistent, got '",

@@ -69,11 +69,6 @@ struct Config {
   // A target pixel whose sample in t' falls off the image counts as not visible in t' (not in
   // METHOD.md: border padding fetches the edge pixel there; measured in METHOD_NOTES).
   bool off_image_masking = false;
-  // Which pixels of the depth prior's loss teach the pose net (not in METHOD.md):
-  //   all     every pixel (default; METHOD.md, Monodepth2);
-  //   static  the pixels outside S_t: a dynamic object's error still trains the depth there,
-  //           but moves no pose (an object's own motion is not the camera's).
-  std::string pose_gradient = "all";
   bool joint_training = true;  // off: train the depth prior, freeze it, then the multi-frame net
 
   // ---- optimisation ----

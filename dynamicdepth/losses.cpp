@@ -79,26 +79,6 @@ WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Te
   return out;
 }
 
-WarpedSource warp_source_pose_gated(const Tensor& source, const Tensor& depth_t, const Tensor& T_ts,
-                                    const Tensor& K, const Tensor& inv_K, const Tensor& pose_gate) {
-  check_4d(source, "warp_source_pose_gated", "source");
-  check_map(depth_t, source.shape(), "warp_source_pose_gated", "depth_t");
-  check_map(pose_gate, source.shape(), "warp_source_pose_gated", "pose_gate");
-  const int64_t B = source.size(0), H = source.size(2), W = source.size(3);
-  const Tensor T_fixed = T_ts.detach(), depth_fixed = depth_t.detach();
-  const Tensor to_depth =
-      geometry::project(geometry::backproject(depth_t, inv_K), K, T_fixed, H, W).grid;
-  const Tensor points_fixed = geometry::backproject(depth_fixed, inv_K);
-  const Tensor to_pose = geometry::project(points_fixed, K, T_ts, H, W).grid -
-                         geometry::project(points_fixed, K, T_fixed, H, W).grid;
-  // [B, 1, H, W] and [B, H, W, 1] share their memory order: the gate of each pixel's (x, y).
-  const Tensor gate = pose_gate.detach().reshape({B, H, W, 1});
-  const Tensor grid = to_depth + to_pose * gate;
-  WarpedSource out{grid_sample(source, grid, Padding::Border, true), Tensor::zeros({B, 1, H, W}),
-                   grid};
-  return out;
-}
-
 Tensor off_image(const Tensor& grid) {
   DD_CHECK(grid.defined() && grid.dim() == 4 && grid.size(3) == 2,
            "off_image: grid must be [B, H, W, 2], got ",

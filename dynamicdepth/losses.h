@@ -39,15 +39,6 @@ struct WarpedSource {
 WarpedSource warp_source(const Tensor& source, const Tensor& occlusion, const Tensor& depth_t,
                          const Tensor& T_ts, const Tensor& K, const Tensor& inv_K);
 
-// The same warp (occlusion undefined) whose gradient reaches T_ts only from the pixels where
-// pose_gate [B, 1, H, W] is 1 (the config's pose_gradient static: 1 - S_t); depth_t gets its
-// gradient from every pixel. The grid keeps its value exactly:
-//   grid = P(T', X(D)) + gate (P(T, X(D')) - P(T', X(D')))
-// with T', D' the detached pose and depth: the bracket is zero (T and T' hold the same numbers)
-// and carries T's gradient, the first term carries D's.
-WarpedSource warp_source_pose_gated(const Tensor& source, const Tensor& depth_t, const Tensor& T_ts,
-                                    const Tensor& K, const Tensor& inv_K, const Tensor& pose_gate);
-
 // Off-image masking (the config's off_image_masking; not in METHOD.md, off by default): a target
 // pixel whose sample falls off the source image counts as not visible in that source, as if it
 // landed on O. For Eq. S1 and M_a: `occluded` becomes occluded or off_image. For a per-pixel

@@ -171,16 +171,10 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
                     photometric_error(target, ps.image(I_next), gamma)};
       }
       const Tensor depth = ps.depth(disp_prior[s], depth_prior[s], min_d, max_d);
-      // pose_gradient static: the dynamic objects' pixels give the pose net no gradient.
-      const auto warp = [&](const Tensor& source, const Tensor& T) {
-        if (c.pose_gradient == "static")
-          return warp_source_pose_gated(ps.image(source), depth, T, batch.K[ps.level],
-                                        batch.inv_K[ps.level], 1.f - ps.image(S_t));
-        return warp_source(ps.image(source), Tensor(), depth, T, batch.K[ps.level],
-                           batch.inv_K[ps.level]);
-      };
-      const WarpedSource wp = warp(I_prev, T_prev);
-      const WarpedSource wn = warp(I_next, T_next);
+      const WarpedSource wp = warp_source(ps.image(I_prev), Tensor(), depth, T_prev,
+                                          batch.K[ps.level], batch.inv_K[ps.level]);
+      const WarpedSource wn = warp_source(ps.image(I_next), Tensor(), depth, T_next,
+                                          batch.K[ps.level], batch.inv_K[ps.level]);
       prior_scales[s].reprojection =
           automasked_reprojection_loss({source_error(target, wp), source_error(target, wn)},
                                        identity, gen)
