@@ -120,15 +120,19 @@ PoseResult PoseEvaluator::result() const {
   if (scale.empty()) return r;
   r.scale_median = median_in_place(scale);
   r.scale_std_rel = std_rel(scale, r.scale_median);
-  double rel = 0;
+  double rel = 0, azimuth = 0, elevation = 0;
   std::vector<double> depth_to_pose;
   for (const Pair& p : pairs_) {
     if (p.error.gt_translation < min_translation_) continue;
+    azimuth += std::atan2(p.t_pred.x(), p.t_pred.z()) - std::atan2(p.t_gt.x(), p.t_gt.z());
+    elevation += std::atan2(p.t_pred.y(), p.t_pred.z()) - std::atan2(p.t_gt.y(), p.t_gt.z());
     rel += (r.scale_median * p.t_pred - p.t_gt).norm() / p.error.gt_translation;
     if (p.depth_ratio > 0 && p.error.pred_translation > 0)
       depth_to_pose.push_back(p.depth_ratio / (p.error.gt_translation / p.error.pred_translation));
   }
   r.translation_rel_error_mean = rel / double(r.pairs_moving);
+  r.azimuth_bias_deg = azimuth / double(r.pairs_moving) * kDegreesPerRadian;
+  r.elevation_bias_deg = elevation / double(r.pairs_moving) * kDegreesPerRadian;
   r.pairs_with_depth = int64_t(depth_to_pose.size());
   if (!depth_to_pose.empty()) {
     r.depth_to_pose_scale_median = median_in_place(depth_to_pose);
@@ -152,6 +156,9 @@ std::string format_pose_table(const PoseResult& result, const std::string& title
     rows.push_back({"translation direction error, degrees: mean / median" + moving,
                     format_fixed(result.translation_angle_deg_mean, 2) + " / " +
                         format_fixed(result.translation_angle_deg_median, 2)});
+    rows.push_back({"translation direction bias, degrees: azimuth (+ right) / elevation (+ down)",
+                    format_fixed(result.azimuth_bias_deg, 2) + " / " +
+                        format_fixed(result.elevation_bias_deg, 2)});
     rows.push_back(
         {"scale |t_gt| / |t_pred|: median / std of scale over median",
          format_fixed(result.scale_median, 3) + " / " + format_fixed(result.scale_std_rel, 3)});
@@ -185,6 +192,8 @@ std::string pose_json(const PoseResult& r) {
   j["rotation_deg_median"] = r.rotation_deg_median;
   j["translation_angle_deg_mean"] = r.translation_angle_deg_mean;
   j["translation_angle_deg_median"] = r.translation_angle_deg_median;
+  j["azimuth_bias_deg"] = r.azimuth_bias_deg;
+  j["elevation_bias_deg"] = r.elevation_bias_deg;
   j["scale_median"] = r.scale_median;
   j["scale_std_rel"] = r.scale_std_rel;
   j["translation_rel_error_mean"] = r.translation_rel_error_mean;

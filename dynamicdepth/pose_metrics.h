@@ -8,7 +8,9 @@
 // and the two translation lengths. Over a set of pairs (PoseEvaluator::result):
 //   - the rotation error's mean and median;
 //   - over the pairs whose true translation is at least `min_translation` (metres; a camera that
-//     stands still has no direction): the direction error's mean and median, the scale
+//     stands still has no direction): the direction error's mean and median, its mean signed
+//     parts (azimuth atan2(x, z), positive to the right, and elevation atan2(y, z), positive
+//     downwards: where the predicted focus of expansion sits against the true one), the scale
 //     |t_gt| / |t_pred| (its median s, and the spread std(scale / s) as for the depth's ratios),
 //     and the translation error after one scale for the whole set, mean |s t_pred - t_gt| / |t_gt|;
 //   - where the pair's image also has a depth ratio (median(gt) / median(pred) of metrics.h),
@@ -40,9 +42,10 @@ struct PoseResult {
   int64_t pairs_moving = 0;  // of them with |t_gt| >= min_translation (the translation rows)
   double rotation_deg_mean = 0, rotation_deg_median = 0;
   double translation_angle_deg_mean = 0, translation_angle_deg_median = 0;
-  double scale_median = 0, scale_std_rel = 0;  // |t_gt| / |t_pred|
-  double translation_rel_error_mean = 0;       // |s t_pred - t_gt| / |t_gt|, s = scale_median
-  int64_t pairs_with_depth = 0;                // moving pairs whose image has a depth ratio
+  double azimuth_bias_deg = 0, elevation_bias_deg = 0;  // mean of predicted minus true
+  double scale_median = 0, scale_std_rel = 0;           // |t_gt| / |t_pred|
+  double translation_rel_error_mean = 0;  // |s t_pred - t_gt| / |t_gt|, s = scale_median
+  int64_t pairs_with_depth = 0;           // moving pairs whose image has a depth ratio
   double depth_to_pose_scale_median = 0, depth_to_pose_scale_std_rel = 0;
 };
 

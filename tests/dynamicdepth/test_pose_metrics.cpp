@@ -70,6 +70,7 @@ TEST_CASE("pose metrics: scales, the translation error after one scale, depth ag
   CHECK(r.rotation_deg_mean == Approx(0.25));   // (0 + 0 + 0 + 1) / 4
   CHECK(r.rotation_deg_median == Approx(0.0));  // the mean of the middle two, 0 and 0
   CHECK(r.translation_angle_deg_mean == Approx(0.0).margin(1e-12));
+  CHECK(r.azimuth_bias_deg == Approx(0.0).margin(1e-12));
   CHECK(r.scale_median == Approx(150.0));
   // scale / median = 2/3, 4/3, 1: mean 1, population std sqrt((1/9 + 1/9 + 0) / 3) = 0.2722.
   CHECK(r.scale_std_rel == Approx(std::sqrt(2.0 / 27.0)));
@@ -122,6 +123,8 @@ TEST_CASE("pose metrics: the table and the JSON", "[pose]") {
                 "45.00 / 45.00 |") != std::string::npos);
   // scale 1 / (0.01 sqrt 2) = 70.711; depth ratio / scale = 50 / 70.711 = 0.707.
   CHECK(md.find("70.711 / 0.000") != std::string::npos);
+  // The predicted direction (1, 0, 1) is 45 degrees right of the true (0, 0, 1), level with it.
+  CHECK(md.find("azimuth (+ right) / elevation (+ down) | 45.00 / 0.00 |") != std::string::npos);
   CHECK(
       md.find("| depth ratio / pose scale: median / std over median (1 pairs) | 0.707 / 0.000 |") !=
       std::string::npos);
@@ -131,5 +134,20 @@ TEST_CASE("pose metrics: the table and the JSON", "[pose]") {
   CHECK(j["pairs"] == 1);
   CHECK(j["rotation_deg_mean"].get<double>() == Approx(2.0));
   CHECK(j["scale_median"].get<double>() == Approx(1.0 / (0.01 * std::sqrt(2.0))));
-  CHECK(j.size() == 12);
+  CHECK(j.size() == 14);
+}
+
+TEST_CASE("pose metrics: the direction's signed bias, azimuth and elevation", "[pose]") {
+  // Two forward motions predicted 2 and 4 degrees to the right (x > 0) and 1 degree up (y < 0):
+  // azimuth bias (2 + 4) / 2 = 3 degrees, elevation bias -1.
+  ddd::PoseEvaluator ev;
+  const auto dir = [](double azimuth_deg, double elevation_deg) -> Eigen::Vector3d {
+    const double a = azimuth_deg * kRadiansPerDegree, e = elevation_deg * kRadiansPerDegree;
+    return Eigen::Vector3d(std::tan(a), std::tan(e), 1.0) * 0.01;
+  };
+  ev.add(rigid(kY, 0.0, dir(2, -1)), rigid(kY, 0.0, kZ));
+  ev.add(rigid(kY, 0.0, dir(4, -1)), rigid(kY, 0.0, 2 * kZ));
+  const ddd::PoseResult r = ev.result();
+  CHECK(r.azimuth_bias_deg == Approx(3.0).margin(1e-9));
+  CHECK(r.elevation_bias_deg == Approx(-1.0).margin(1e-9));
 }
