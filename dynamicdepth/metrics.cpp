@@ -119,6 +119,10 @@ double median_of(std::vector<float>& v) {
   return median_impl(v);
 }
 
+double median_of(std::vector<double>& v) {
+  return median_impl(v);
+}
+
 EvalOptions EvalOptions::kitti_eigen() {
   EvalOptions o;
   o.crop = EvalCrop::Garg;

@@ -59,6 +59,7 @@ DepthMetrics compute_errors(const std::vector<float>& gt, const std::vector<floa
 
 // numpy's median (the mean of the two middle values for an even count); v is reordered.
 double median_of(std::vector<float>& v);
+double median_of(std::vector<double>& v);
 
 enum class EvalCrop {
   None,        // every pixel

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/format.h"
+#include "dynamicdepth/metrics.h"  // median_of
 
 namespace dd::dynamicdepth {
 
@@ -20,15 +21,10 @@ double angle_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b));
 }
 
-// numpy's median (the mean of the two middle values for an even count); v is reordered.
-double median_in_place(std::vector<double>& v) {
-  DD_CHECK(!v.empty(), "pose metrics: median of no values");
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  const double upper = v[mid];
-  if (v.size() % 2 == 1) return upper;
-  const double lower = *std::max_element(v.begin(), v.begin() + mid);
-  return 0.5 * (lower + upper);
+// An angle difference brought into [-pi, pi]: a prediction just left of straight back and a
+// truth just right of it differ by a little, not by nearly a full turn.
+double wrapped(double radians) {
+  return std::remainder(radians, 2 * M_PI);
 }
 
 double mean_of(const std::vector<double>& v) {
@@ -104,28 +100,29 @@ PoseResult PoseEvaluator::result() const {
   std::vector<double> rotation, direction, scale;
   for (const Pair& p : pairs_) {
     rotation.push_back(p.error.rotation_deg);
+    if (p.error.gt_translation < min_translation_) continue;  // no true direction to compare
     // A zero predicted translation has no direction or scale: it counts as 90 degrees off and
     // stays out of the scales (it cannot be scaled onto the true motion).
-    if (p.error.gt_translation < min_translation_) continue;
     direction.push_back(p.error.pred_translation > 0 ? p.error.translation_angle_deg : 90.0);
     if (p.error.pred_translation > 0)
       scale.push_back(p.error.gt_translation / p.error.pred_translation);
   }
   r.rotation_deg_mean = mean_of(rotation);
-  r.rotation_deg_median = median_in_place(rotation);
+  r.rotation_deg_median = median_of(rotation);
   r.pairs_moving = int64_t(direction.size());
   if (direction.empty()) return r;
   r.translation_angle_deg_mean = mean_of(direction);
-  r.translation_angle_deg_median = median_in_place(direction);
+  r.translation_angle_deg_median = median_of(direction);
   if (scale.empty()) return r;
-  r.scale_median = median_in_place(scale);
+  r.scale_median = median_of(scale);
   r.scale_std_rel = std_rel(scale, r.scale_median);
   double rel = 0, azimuth = 0, elevation = 0;
   std::vector<double> depth_to_pose;
   for (const Pair& p : pairs_) {
     if (p.error.gt_translation < min_translation_) continue;
-    azimuth += std::atan2(p.t_pred.x(), p.t_pred.z()) - std::atan2(p.t_gt.x(), p.t_gt.z());
-    elevation += std::atan2(p.t_pred.y(), p.t_pred.z()) - std::atan2(p.t_gt.y(), p.t_gt.z());
+    azimuth += wrapped(std::atan2(p.t_pred.x(), p.t_pred.z()) - std::atan2(p.t_gt.x(), p.t_gt.z()));
+    elevation +=
+        wrapped(std::atan2(p.t_pred.y(), p.t_pred.z()) - std::atan2(p.t_gt.y(), p.t_gt.z()));
     rel += (r.scale_median * p.t_pred - p.t_gt).norm() / p.error.gt_translation;
     if (p.depth_ratio > 0 && p.error.pred_translation > 0)
       depth_to_pose.push_back(p.depth_ratio / (p.error.gt_translation / p.error.pred_translation));
@@ -135,7 +132,7 @@ PoseResult PoseEvaluator::result() const {
   r.elevation_bias_deg = elevation / double(r.pairs_moving) * kDegreesPerRadian;
   r.pairs_with_depth = int64_t(depth_to_pose.size());
   if (!depth_to_pose.empty()) {
-    r.depth_to_pose_scale_median = median_in_place(depth_to_pose);
+    r.depth_to_pose_scale_median = median_of(depth_to_pose);
     r.depth_to_pose_scale_std_rel = std_rel(depth_to_pose, r.depth_to_pose_scale_median);
   }
   return r;

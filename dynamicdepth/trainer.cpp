@@ -270,6 +270,14 @@ double Trainer::validate(int64_t step) {
                         {"a1", e.final_depth.all.a1},
                         {"prior_abs_rel", e.prior.all.abs_rel},
                         {"prior_abs_rel_dynamic", e.prior.dynamic.abs_rel}}}};
+  // The pose net against the split's poses where it has them (pose_metrics.h; beside "val", whose
+  // keys are the curves' depth metrics).
+  if (e.pose.pairs > 0) {
+    j["val_pose"] = {{"rotation_deg", e.pose.rotation_deg_mean},
+                     {"translation_angle_deg", e.pose.translation_angle_deg_mean},
+                     {"azimuth_bias_deg", e.pose.azimuth_bias_deg},
+                     {"scale_std_rel", e.pose.scale_std_rel}};
+  }
   append_file(config_.out_dir + "/log.jsonl", j.dump() + "\n");
   if (options_.on_validation) options_.on_validation(step, e.final_depth.all.abs_rel);
   return e.final_depth.all.abs_rel;

@@ -153,6 +153,14 @@ TEST_CASE("ddepth train logs every step and each validation and writes checkpoin
   std::vector<int64_t> loss_steps, val_steps;
   for (const auto& j : read_jsonl(run / "log.jsonl")) {
     (j.contains("val") ? val_steps : loss_steps).push_back(j["step"].get<int64_t>());
+    if (j.contains("val")) {
+      // The synthetic split has the renderer's poses: the pose net is scored beside the depth,
+      // its rotation error an angle in degrees.
+      REQUIRE(j.contains("val_pose"));
+      const double rotation = j["val_pose"]["rotation_deg"].get<double>();
+      CHECK(rotation >= 0);
+      CHECK(rotation <= 180);
+    }
     if (!j.contains("loss")) continue;
     CHECK(std::isfinite(j["loss"]["total"].get<double>()));
     // Where the step's time went: every part is there, and a step cannot run without a forward
@@ -670,6 +678,9 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   INFO(ke.output);
   REQUIRE(ke.status == 0);
   CHECK(says(ke, "--split test selects nothing: evaluating every frame under data/kitti_tiny"));
+  // The copied frames keep their oxts, so eval scores the pose net on KITTI as well.
+  CHECK(says(ke, "The pose net's T_{t->t-1} against the ground truth"));
+  CHECK(says(ke, "rotation error, degrees: mean / median (2 pairs)"));
 
   // Run again with the same config: everything is reused, and metrics.json says what.
   const Run same = demo("tiny.json");

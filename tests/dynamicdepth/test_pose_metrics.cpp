@@ -150,4 +150,11 @@ TEST_CASE("pose metrics: the direction's signed bias, azimuth and elevation", "[
   const ddd::PoseResult r = ev.result();
   CHECK(r.azimuth_bias_deg == Approx(3.0).margin(1e-9));
   CHECK(r.elevation_bias_deg == Approx(-1.0).margin(1e-9));
+  // Near straight back the azimuths are about +-180 degrees: a prediction at +179 against a truth
+  // at -179 (= 181) is 2 degrees to its left, -2 (wrapped), not +358.
+  ddd::PoseEvaluator back;
+  const double a = 179 * kRadiansPerDegree;
+  back.add(rigid(kY, 0.0, 0.01 * Eigen::Vector3d(std::sin(a), 0, std::cos(a))),
+           rigid(kY, 0.0, Eigen::Vector3d(-std::sin(a), 0, std::cos(a))));
+  CHECK(back.result().azimuth_bias_deg == Approx(-2.0).margin(1e-9));
 }

@@ -293,6 +293,8 @@ TEST_CASE("the trainer runs on Cityscapes' published layout", "[trainer]") {
       const double abs_rel = j["val"]["abs_rel"].get<double>();
       CHECK(abs_rel >= 0);
       CHECK(abs_rel < 10);
+      // Cityscapes has no poses: no pose row beside the depth's.
+      CHECK_FALSE(j.contains("val_pose"));
       ++validations;
       continue;
     }
