@@ -280,6 +280,9 @@ TEST_CASE("ddepth eval writes the final, prior and baseline rows as JSON and tab
   CHECK(m["config"]["width"] == 64);
   // The pose net against the renderer's poses: every one of the 4 samples has one.
   CHECK(m["pose"]["pairs"] == 4);
+  // The camera of the tiny set drives on: each true T_{t->t-1} moves it (not the identity of the
+  // target's own slot).
+  CHECK(m["pose"]["pairs_moving"] == 4);
   CHECK(std::isfinite(m["pose"]["rotation_deg_mean"].get<double>()));
   CHECK(says(r, "The pose net's T_{t->t-1} against the ground truth"));
   // Pictures next to the numbers: --panels' default 4, one per sample of the 4.
