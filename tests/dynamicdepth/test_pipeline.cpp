@@ -57,4 +57,16 @@ TEST_CASE("true depth and pose give the lowest photometric error", "[pipeline]")
   CHECK(e_true < 0.6 * e_far);
   CHECK(e_true < 0.6 * e_const);
   CHECK(e_true < 0.6 * e_tiny);
+  // And the true length of the motion: the translation 10 % shorter or longer fits worse (the
+  // depth-to-pose scale of trained models, docs/METHOD_NOTES.md, is not the data's).
+  auto error_scaled = [&](float scale) {
+    Tensor Ts = T.clone();
+    for (int r = 0; r < 3; ++r) Ts.data()[r * 4 + 3] *= scale;
+    const WarpedSource w = warp_source(I_next, Tensor(), depth, Ts, K, inv_K);
+    return sum(mul(photometric_error(I_t, w.image), static_px)).item() / sum(static_px).item();
+  };
+  const double e_short = error_scaled(0.9f), e_long = error_scaled(1.1f);
+  INFO("translation x0.9 " << e_short << " x1.1 " << e_long);
+  CHECK(e_true < e_short);
+  CHECK(e_true < e_long);
 }
