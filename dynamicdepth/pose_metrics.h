@@ -71,8 +71,8 @@ class PoseEvaluator {
   std::vector<Pair> pairs_;
 };
 
-// The table: one row per measure, in text or markdown (the layout of report.h's tables), headed
-// by `title`. Empty when result.pairs == 0.
+// The table: one row per measure (its name with its pair count, then its numbers), as aligned
+// text or as a markdown table, under the line `title`. Empty when result.pairs == 0.
 std::string format_pose_table(const PoseResult& result, const std::string& title, bool markdown);
 // The JSON object (indented by 2): every field of PoseResult under its own name.
 std::string pose_json(const PoseResult& result);
