@@ -285,11 +285,22 @@ double Trainer::validate(int64_t step) {
 
 void Trainer::write_curves() const {
   std::ifstream in(config_.out_dir + "/log.jsonl");
-  std::map<std::string, CurveSeries> loss, val;
+  std::map<std::string, CurveSeries> loss, val, pose;
   for (std::string line; std::getline(in, line);) {
     const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
     if (j.is_discarded() || !j.contains("step")) continue;
     const double step = j["step"].get<double>();
+    // The pose net's two errors (degrees, from tens at the start to tenths: a log axis); the
+    // signed bias and the scale's spread stay in the log.
+    if (j.contains("val_pose") && j["val_pose"].is_object()) {
+      for (auto it = j["val_pose"].begin(); it != j["val_pose"].end(); ++it) {
+        if (it.key() != "rotation_deg" && it.key() != "translation_angle_deg") continue;
+        CurveSeries& series = pose[it.key()];
+        series.name = it.key();
+        series.x.push_back(step);
+        series.y.push_back(it.value().get<double>());
+      }
+    }
     const char* group = j.contains("val") ? "val" : "loss";
     const nlohmann::json& values = j.contains("val") ? j["val"] : j["loss"];
     if (!values.is_object()) continue;
@@ -321,6 +332,12 @@ void Trainer::write_curves() const {
     if (!ratios.empty()) write_curves_png(config_.out_dir + "/val_curves.png", ratios, o);
     o.title = "validation: RMSE (m)";
     if (!rmse.empty()) write_curves_png(config_.out_dir + "/val_rmse_curves.png", rmse, o);
+  }
+  if (!pose.empty()) {
+    CurveOptions o;
+    o.title = "validation: the pose net's errors against the true poses (degrees)";
+    o.log_y = true;
+    write_curves_png(config_.out_dir + "/val_pose_curves.png", values_of(pose), o);
   }
 }
 

@@ -253,7 +253,8 @@ Command add_demo(CLI::App& app) {
         "\n## Against the targets (synthetic test split)\n\n" +
         format_targets(targets, TableFormat::Markdown);
     write_file_atomic(a->out + "/tables.md", tables);
-    for (const char* curve : {"loss_curves.png", "val_curves.png", "val_rmse_curves.png"}) {
+    for (const char* curve :
+         {"loss_curves.png", "val_curves.png", "val_rmse_curves.png", "val_pose_curves.png"}) {
       const fs::path from = fs::path(config.out_dir) / curve;
       if (fs::exists(from))
         fs::copy_file(from, fs::path(a->out) / curve, fs::copy_options::overwrite_existing);

@@ -146,8 +146,8 @@ TEST_CASE("ddepth train logs every step and each validation and writes checkpoin
   REQUIRE(r.status == 0);
   CHECK(says(r, "done after 4 steps"));
   const fs::path run = t.dir.path() / "run";
-  for (const char* f :
-       {"checkpoint.safetensors", "config.json", "log.jsonl", "loss_curves.png", "val_curves.png"})
+  for (const char* f : {"checkpoint.safetensors", "config.json", "log.jsonl", "loss_curves.png",
+                        "val_curves.png", "val_pose_curves.png"})
     CHECK(fs::exists(run / f));
   // log_every 1 and val_every 2 over 4 steps: loss lines for steps 1-4, validation at 2 and 4.
   std::vector<int64_t> loss_steps, val_steps;
@@ -669,6 +669,7 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
         std::string::npos);
   CHECK(fs::exists(t.dir.path() / "data/kitti_tiny"));
   CHECK(fs::exists(t.dir.path() / "out/tables.md"));
+  CHECK(fs::exists(t.dir.path() / "out/val_pose_curves.png"));  // copied from the training
   CHECK(count_files(t.dir.path() / "out/panels", ".png") > 0);
   // TinyRun rendered the data; the training and the fit ran now.
   REQUIRE(m["reused"].size() == 1);
