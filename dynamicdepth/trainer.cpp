@@ -286,6 +286,13 @@ double Trainer::validate(int64_t step) {
 void Trainer::write_curves() const {
   std::ifstream in(config_.out_dir + "/log.jsonl");
   std::map<std::string, CurveSeries> loss, val, pose;
+  const auto add_point = [](std::map<std::string, CurveSeries>& curves, const std::string& key,
+                            double step, double value) {
+    CurveSeries& series = curves[key];
+    series.name = key;
+    series.x.push_back(step);
+    series.y.push_back(value);
+  };
   for (std::string line; std::getline(in, line);) {
     const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
     if (j.is_discarded() || !j.contains("step")) continue;
@@ -295,21 +302,14 @@ void Trainer::write_curves() const {
     if (j.contains("val_pose") && j["val_pose"].is_object()) {
       for (auto it = j["val_pose"].begin(); it != j["val_pose"].end(); ++it) {
         if (it.key() != "rotation_deg" && it.key() != "translation_angle_deg") continue;
-        CurveSeries& series = pose[it.key()];
-        series.name = it.key();
-        series.x.push_back(step);
-        series.y.push_back(it.value().get<double>());
+        add_point(pose, it.key(), step, it.value().get<double>());
       }
     }
-    const char* group = j.contains("val") ? "val" : "loss";
-    const nlohmann::json& values = j.contains("val") ? j["val"] : j["loss"];
+    const bool is_val = j.contains("val");
+    const nlohmann::json& values = is_val ? j["val"] : j["loss"];
     if (!values.is_object()) continue;
-    for (auto it = values.begin(); it != values.end(); ++it) {
-      auto& series = std::string(group) == "val" ? val[it.key()] : loss[it.key()];
-      series.name = it.key();
-      series.x.push_back(step);
-      series.y.push_back(it.value().get<double>());
-    }
+    for (auto it = values.begin(); it != values.end(); ++it)
+      add_point(is_val ? val : loss, it.key(), step, it.value().get<double>());
   }
   auto values_of = [](const std::map<std::string, CurveSeries>& m) {
     std::vector<CurveSeries> v;

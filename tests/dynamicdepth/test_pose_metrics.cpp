@@ -158,3 +158,17 @@ TEST_CASE("pose metrics: the direction's signed bias, azimuth and elevation", "[
            rigid(kY, 0.0, Eigen::Vector3d(-std::sin(a), 0, std::cos(a))));
   CHECK(back.result().azimuth_bias_deg == Approx(-2.0).margin(1e-9));
 }
+
+TEST_CASE("pose metrics: a zero predicted translation counts 90 degrees off and has no scale",
+          "[pose]") {
+  // One pair predicted standing still while the camera drove 1 m, one predicted 45 degrees off
+  // with length 0.01: direction errors 90 and 45 (mean 67.5); only the second has a scale,
+  // 1 / (0.01 sqrt 2) = 70.711.
+  ddd::PoseEvaluator ev;
+  ev.add(rigid(kY, 0.0, Eigen::Vector3d::Zero()), rigid(kY, 0.0, kZ));
+  ev.add(rigid(kY, 0.0, {0.01, 0, 0.01}), rigid(kY, 0.0, kZ));
+  const ddd::PoseResult r = ev.result();
+  CHECK(r.pairs_moving == 2);
+  CHECK(r.translation_angle_deg_mean == Approx(67.5));
+  CHECK(r.scale_median == Approx(1.0 / (0.01 * std::sqrt(2.0))));
+}
