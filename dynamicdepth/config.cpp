@@ -74,6 +74,8 @@ const std::map<std::string, Field>& schema() {
       {"initial_depth", field(&Config::initial_depth)},
       {"photometric_scales", field(&Config::photometric_scales)},
       {"bins_momentum", field(&Config::bins_momentum)},
+      {"bins_min_factor", field(&Config::bins_min_factor)},
+      {"bins_max_factor", field(&Config::bins_max_factor)},
       {"pretrained", field(&Config::pretrained)},
       {"init_from", field(&Config::init_from)},
       {"domd", field(&Config::domd)},
@@ -218,6 +220,10 @@ void validate(const Config& c) {
            c.photometric_scales, "'");
   DD_CHECK(c.bins_momentum >= 0 && c.bins_momentum < 1,
            "config: 'bins_momentum' must be in [0, 1), got ", c.bins_momentum);
+  DD_CHECK(c.bins_min_factor > 0 && c.bins_min_factor <= 1,
+           "config: 'bins_min_factor' must be in (0, 1], got ", c.bins_min_factor);
+  DD_CHECK(c.bins_max_factor >= 1, "config: 'bins_max_factor' must be at least 1, got ",
+           c.bins_max_factor);
   DD_CHECK(c.multi_reprojection == "all" || c.multi_reprojection == "reliable" ||
                c.multi_reprojection == "consistent",
            "config: 'multi_reprojection' must be all, reliable or consistent, got '",

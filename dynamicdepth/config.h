@@ -45,6 +45,10 @@ struct Config {
   std::string depth_binning = "linear";
   // Each bound moves as m * old + (1 - m) * new after every step (METHOD.md section 3: 0.99).
   double bins_momentum = 0.99;
+  // The bounds' targets: min_factor * the batch's mean minimum of D^pr and max_factor * its mean
+  // maximum (METHOD.md section 3: 0.9 and 1.1, ManyDepth's). A prior that puts the near pixels
+  // too far keeps their true depth below the nearest hypothesis (docs/METHOD_NOTES.md).
+  double bins_min_factor = 0.9, bins_max_factor = 1.1;
   // Depth that the disparity heads output before training (their bias is set to match); 0 keeps
   // Monodepth2's initialisation, whose sigmoid 0.5 starts every pixel at about 2 * min_depth.
   double initial_depth = 0.0;

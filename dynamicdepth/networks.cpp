@@ -66,7 +66,8 @@ Tensor MatchingEncoder::hypotheses() const {
   return Tensor::from_vector(depths, {num_bins});
 }
 
-void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, double momentum) {
+void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, double momentum,
+                                  double min_factor, double max_factor) {
   const profile::Scope profile_scope("update_bins");
   DD_CHECK(prior_depth.dim() == 4 && prior_depth.size(1) == 1,
            "MatchingEncoder::update_bins: depth must be [B, 1, H, W], got ",
@@ -75,7 +76,8 @@ void MatchingEncoder::update_bins(const Tensor& prior_depth, double floor, doubl
   const Tensor flat = prior_depth.detach().reshape({prior_depth.size(0), -1});
   const double mean_min = mean(min(flat, 1).first).item();
   const double mean_max = mean(max(flat, 1).first).item();
-  const double new_min = std::max(floor, 0.9 * mean_min), new_max = 1.1 * mean_max;
+  const double new_min = std::max(floor, min_factor * mean_min);
+  const double new_max = max_factor * mean_max;
   min_depth_bin.data()[0] = float(momentum * min_depth_bin.item() + (1 - momentum) * new_min);
   max_depth_bin.data()[0] = float(momentum * max_depth_bin.item() + (1 - momentum) * new_max);
 }

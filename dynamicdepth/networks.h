@@ -85,11 +85,12 @@ class MatchingEncoder : public nn::ResNet18Encoder {
   // The 96 hypotheses in increasing depth from min_depth_bin to max_depth_bin: [P], linearly
   // spaced, or with p_i = 1 / (1/max + (1/min - 1/max) (P - 1 - i) / (P - 1)) for kInverse.
   Tensor hypotheses() const;
-  // After each training step (METHOD.md section 3): new_min = max(floor, 0.9 * mean over the batch
-  // of each sample's minimum D^pr), new_max = 1.1 * mean of the maxima; each bound moves as
-  // momentum * old + (1 - momentum) * new (METHOD.md: 0.99). prior_depth [B, 1, H, W]; floor is
-  // the model's min_depth (METHOD.md: 0.1).
-  void update_bins(const Tensor& prior_depth, double floor = 0.1, double momentum = 0.99);
+  // After each training step (METHOD.md section 3): new_min = max(floor, min_factor * mean over
+  // the batch of each sample's minimum D^pr), new_max = max_factor * mean of the maxima (METHOD.md:
+  // 0.9 and 1.1); each bound moves as momentum * old + (1 - momentum) * new (METHOD.md: 0.99).
+  // prior_depth [B, 1, H, W]; floor is the model's min_depth (METHOD.md: 0.1).
+  void update_bins(const Tensor& prior_depth, double floor = 0.1, double momentum = 0.99,
+                   double min_factor = 0.9, double max_factor = 1.1);
 
   int64_t num_bins;
   BinSpacing spacing;

@@ -434,7 +434,8 @@ TrainSummary Trainer::run() {
       times.lap(StepTimes::Checks);
       adam_->step();
       model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth,
-                                             config_.bins_momentum);
+                                             config_.bins_momentum, config_.bins_min_factor,
+                                             config_.bins_max_factor);
       times.lap(StepTimes::Optimizer);
       times.step_done();
       if (profiling) {

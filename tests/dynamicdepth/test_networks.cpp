@@ -70,6 +70,35 @@ TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[ne
   CHECK(enc.max_depth_bin.item() == Approx(20.218));
 }
 
+TEST_CASE("bins_min_factor and bins_max_factor set the bounds' targets", "[networks]") {
+  Generator gen(2);
+  MatchingEncoder enc(96, AdaptiveBins{0.1, 20.0}, gen);
+  // The batch of the test above: mean minimum 3, mean maximum 20.
+  Tensor d = Tensor::full({2, 1, 2, 2}, 5.f);
+  d.data()[0] = 2.f;
+  d.data()[1] = 10.f;
+  d.data()[4] = 4.f;
+  d.data()[5] = 30.f;
+  // Factors 0.5 and 2, momentum 0.5: new_min = 1.5, so 0.5 * 0.1 + 0.5 * 1.5 = 0.8;
+  // new_max = 40, so 0.5 * 20 + 0.5 * 40 = 30.
+  enc.update_bins(d, 0.1, 0.5, 0.5, 2.0);
+  CHECK(enc.min_depth_bin.item() == Approx(0.8));
+  CHECK(enc.max_depth_bin.item() == Approx(30.0));
+  // The floor still holds: a factor that would put the target at 0.03 gives 0.1.
+  enc.update_bins(d, 0.1, 0.0, 0.01, 1.0);
+  CHECK(enc.min_depth_bin.item() == Approx(0.1));
+  CHECK(enc.max_depth_bin.item() == Approx(20.0));
+  // The config keys reach the trainer's call; out-of-range values are refused by name.
+  const Config c =
+      config_from_json(R"({"bins_min_factor": 0.5, "bins_max_factor": 2.0})", "cfg.json");
+  CHECK(c.bins_min_factor == 0.5);
+  CHECK(c.bins_max_factor == 2.0);
+  CHECK_THROWS_WITH(config_from_json(R"({"bins_min_factor": 0})", "cfg.json"),
+                    Catch::Contains("'bins_min_factor' must be in (0, 1], got 0"));
+  CHECK_THROWS_WITH(config_from_json(R"({"bins_max_factor": 0.9})", "cfg.json"),
+                    Catch::Contains("'bins_max_factor' must be at least 1, got 0.9"));
+}
+
 TEST_CASE("depth_binning inverse spaces the hypotheses evenly in disparity", "[networks]") {
   Generator gen(2);
   // Bounds 1 and 4, four bins: disparities 1/4, 1/2, 3/4, 1 evenly spaced, so depths 4, 2, 4/3, 1,
