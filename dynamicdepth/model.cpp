@@ -14,11 +14,10 @@ Tensor frame(const Tensor& frames, int f) {
   return frames.select(1, f).contiguous();
 }
 
-// Image pyramid level: the mean of each 2^s x 2^s block (H / 2^s, W / 2^s). EXPERIMENT: was a
-// bilinear resize, which at s >= 2 reads only 2 of every 2^s pixels per axis (aliased).
+// Image pyramid level: bilinear resize to H / 2^s, W / 2^s.
 Tensor at_scale(const Tensor& image, int s) {
   if (s == 0) return image;
-  return avg_pool2d(image, 1 << s, 1 << s, 0);
+  return upsample_bilinear2d(image, image.size(2) >> s, image.size(3) >> s, false);
 }
 
 // A 0/1 mask at 1/4 scale: the share of each 4x4 block that is set (the cost volume thresholds
