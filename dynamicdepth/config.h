@@ -89,7 +89,9 @@ struct Config {
   double ssim_weight = 0.85;
   // Where each scale's photometric loss is computed: "full_resolution" (Monodepth2: the disparity
   // upsampled to the input) or "per_scale" (Monodepth v1, the authors' v1_multiscale: the images
-  // and K of that scale, so coarse scales see large motions as small ones).
+  // and K of that scale, so coarse scales see large motions as small ones). Measured at 192x64
+  // from scratch: per_scale turns the pose net's translation about 90 degrees sideways within
+  // 200 steps and the depth never recovers (docs/METHOD_NOTES.md, session 22).
   std::string photometric_scales = "full_resolution";
   double smoothness_weight = 1e-3;
   uint64_t seed = 0;
