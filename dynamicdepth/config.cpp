@@ -72,6 +72,7 @@ const std::map<std::string, Field>& schema() {
       {"min_depth_bin", field(&Config::min_depth_bin)},
       {"max_depth_bin", field(&Config::max_depth_bin)},
       {"initial_depth", field(&Config::initial_depth)},
+      {"initial_forward_motion", field(&Config::initial_forward_motion)},
       {"photometric_scales", field(&Config::photometric_scales)},
       {"bins_momentum", field(&Config::bins_momentum)},
       {"bins_min_factor", field(&Config::bins_min_factor)},
@@ -210,6 +211,9 @@ void validate(const Config& c) {
       "config: 'initial_depth' must be 0 (Monodepth2's initialisation) or inside ('min_depth', "
       "'max_depth'), got ",
       c.initial_depth);
+  DD_CHECK(c.initial_forward_motion >= 0,
+           "config: 'initial_forward_motion' must be 0 (off) or positive, got ",
+           c.initial_forward_motion);
   DD_CHECK(c.depth_binning == "linear" || c.depth_binning == "inverse",
            "config: 'depth_binning' must be linear or inverse, got '", c.depth_binning, "'");
   DD_CHECK(c.min_depth_bin > 0 && c.max_depth_bin > c.min_depth_bin,

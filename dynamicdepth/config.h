@@ -52,6 +52,9 @@ struct Config {
   // Depth that the disparity heads output before training (their bias is set to match); 0 keeps
   // Monodepth2's initialisation, whose sigmoid 0.5 starts every pixel at about 2 * min_depth.
   double initial_depth = 0.0;
+  // Forward motion per frame that the pose net outputs before training (the depth's units; its
+  // translation-z bias is set to match); 0 keeps the initialisation, translations near 0.
+  double initial_forward_motion = 0.0;
   std::string pretrained = "";  // optional safetensors of an ImageNet ResNet18
   std::string init_from = "";   // optional checkpoint whose model weights start the training
 

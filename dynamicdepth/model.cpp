@@ -75,6 +75,7 @@ DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config
     prior->depth->set_initial_disparity(static_cast<float>(s));
     matching->depth->set_initial_disparity(static_cast<float>(s));
   }
+  if (cfg.initial_forward_motion > 0) pose->set_initial_forward_motion(cfg.initial_forward_motion);
 }
 
 CostVolumeOptions DynamicDepthModel::cost_volume_options() const {

@@ -25,6 +25,10 @@ PoseNet::PoseNet(Generator& gen, NetworkWidths widths) {
       "pose", std::make_shared<nn::PoseDecoder>(gen, encoder->channels[4], 4 * widths.pose));
 }
 
+void PoseNet::set_initial_forward_motion(double distance) {
+  pose->net[3]->bias.data()[5] = float(-distance / nn::PoseDecoder::kOutputScale);
+}
+
 Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {
   DD_CHECK(earlier.shape() == later.shape(), "PoseNet: frames have shapes ", earlier.shape_str(),
            " and ", later.shape_str());

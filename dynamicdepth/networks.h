@@ -47,6 +47,11 @@ class PoseNet : public nn::Module {
   // geometry::pose_vec_to_mat(v, invert) gives T_{t->t-1} with invert = true for (t-1, t) and
   // T_{t->t+1} with invert = false for (t, t+1).
   Tensor forward(const Tensor& earlier, const Tensor& later);
+  // Starts the translation at `distance` straight ahead per frame (in the depth's units): the
+  // last conv's bias for t_z becomes -distance / kOutputScale (the motion from `earlier` to
+  // `later` moves the scene towards the camera, so T_{t->t+1} has t_z = -distance). Its other
+  // biases and all weights keep their initialisation.
+  void set_initial_forward_motion(double distance);
   std::shared_ptr<nn::ResNet18Encoder> encoder;
   std::shared_ptr<nn::PoseDecoder> pose;
 };

@@ -66,8 +66,8 @@ Tensor PoseDecoder::forward(const Tensor& deepest) const {
   Tensor x = relu(net[0]->forward(deepest));
   x = relu(net[1]->forward(x));
   x = relu(net[2]->forward(x));
-  x = net[3]->forward(x);              // [B, 6, h, w]
-  return mul(mean(x, {2, 3}), 0.01f);  // [B, 6]
+  x = net[3]->forward(x);                     // [B, 6, h, w]
+  return mul(mean(x, {2, 3}), kOutputScale);  // [B, 6]
 }
 
 }  // namespace dd::nn

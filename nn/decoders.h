@@ -38,8 +38,10 @@ class DepthDecoder : public Module {
 class PoseDecoder : public Module {
  public:
   explicit PoseDecoder(Generator& gen, int64_t encoder_channels = 512, int64_t hidden = 256);
-  // deepest [B, encoder_channels, h, w] -> [B, 6]: axis-angle (3) then translation (3).
+  // deepest [B, encoder_channels, h, w] -> [B, 6]: axis-angle (3) then translation (3), the
+  // last conv's map averaged over h, w and times kOutputScale (METHOD.md section 3).
   Tensor forward(const Tensor& deepest) const;
+  static constexpr float kOutputScale = 0.01f;
   std::array<std::shared_ptr<Conv2d>, 4> net;
 };
 

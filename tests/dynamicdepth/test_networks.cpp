@@ -9,6 +9,7 @@
 #include "dynamicdepth/model.h"
 #include "dynamicdepth/networks.h"
 #include "geometry/camera.h"
+#include "geometry/pose.h"
 #include "geometry/project.h"
 
 using namespace dd;
@@ -157,4 +158,38 @@ TEST_CASE("initial_depth sets the disparity heads so an untrained model starts n
 TEST_CASE("initial_depth outside (min_depth, max_depth) is refused by name", "[networks]") {
   CHECK_THROWS_WITH(config_from_json(R"({"initial_depth": 200})", "cfg.json"),
                     Catch::Contains("'initial_depth' must be 0"));
+}
+
+TEST_CASE("initial_forward_motion starts the pose net's translation straight ahead", "[networks]") {
+  Generator gen(4);
+  NetworkWidths widths;
+  widths.pose = 8;
+  PoseNet net(gen, widths);
+  net.set_initial_forward_motion(0.01);
+  // The last conv's bias for t_z is -0.01 / 0.01 = -1; with its weights and other biases zeroed
+  // the output is that bias averaged over the map times 0.01, whatever the frames.
+  {
+    NoGradGuard no_grad;
+    net.pose->net[3]->weight.fill_(0.f);
+    for (int i = 0; i < 5; ++i) net.pose->net[3]->bias.data()[i] = 0.f;
+  }
+  CHECK(net.pose->net[3]->bias.data()[5] == -1.f);
+  const Tensor a = Tensor::rand({1, 3, 64, 64}, gen), b = Tensor::rand({1, 3, 64, 64}, gen);
+  const std::vector<float> v = net.forward(a, b).to_vector();
+  REQUIRE(v.size() == 6);
+  for (int i = 0; i < 5; ++i) CHECK(v[size_t(i)] == 0.f);
+  CHECK(v[5] == Approx(-0.01f));
+  // For (t-1, t) the model inverts it: T_{t->t-1} moves a point of camera t 0.01 farther away,
+  // as a camera that drove 0.01 forward between t-1 and t sees it.
+  const Tensor T = geometry::pose_vec_to_mat(net.forward(a, b), /*invert=*/true);
+  CHECK(T.at({0, 2, 3}) == Approx(0.01f));
+  CHECK(T.at({0, 0, 3}) == 0.f);
+  // The config key reaches the model; a negative distance is refused by name.
+  Config c;
+  c.initial_forward_motion = 0.02;
+  c.encoder_width = c.pose_width = 8;
+  DynamicDepthModel model(c, gen);
+  CHECK(model.pose->pose->net[3]->bias.data()[5] == Approx(-2.f));
+  CHECK_THROWS_WITH(config_from_json(R"({"initial_forward_motion": -1})", "cfg.json"),
+                    Catch::Contains("'initial_forward_motion' must be 0 (off) or positive"));
 }
