@@ -46,15 +46,21 @@ TEST_CASE("MatchingNet gives four disparities and a 1/4-scale cost volume", "[ne
   CHECK(sd.count("encoder.min_depth_bin") == 1);
 }
 
-TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[networks]") {
-  Generator gen(2);
-  MatchingEncoder enc(96, AdaptiveBins{0.1, 20.0}, gen);
-  // Two samples: minima 2 and 4 (mean 3), maxima 10 and 30 (mean 20).
+// A prior's batch [2, 1, 2, 2] of two samples: minima 2 and 4 (mean 3), maxima 10 and 30
+// (mean 20).
+static Tensor prior_with_mean_min_3_and_mean_max_20() {
   Tensor d = Tensor::full({2, 1, 2, 2}, 5.f);
   d.data()[0] = 2.f;
   d.data()[1] = 10.f;
   d.data()[4] = 4.f;
   d.data()[5] = 30.f;
+  return d;
+}
+
+TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[networks]") {
+  Generator gen(2);
+  MatchingEncoder enc(96, AdaptiveBins{0.1, 20.0}, gen);
+  const Tensor d = prior_with_mean_min_3_and_mean_max_20();
   enc.update_bins(d);
   // new_min = max(0.1, 0.9 * 3) = 2.7: 0.99 * 0.1 + 0.01 * 2.7 = 0.126.
   CHECK(enc.min_depth_bin.item() == Approx(0.126));
@@ -74,12 +80,7 @@ TEST_CASE("adaptive bins move 1% towards 0.9 min and 1.1 max of the prior", "[ne
 TEST_CASE("bins_min_factor and bins_max_factor set the bounds' targets", "[networks]") {
   Generator gen(2);
   MatchingEncoder enc(96, AdaptiveBins{0.1, 20.0}, gen);
-  // The batch of the test above: mean minimum 3, mean maximum 20.
-  Tensor d = Tensor::full({2, 1, 2, 2}, 5.f);
-  d.data()[0] = 2.f;
-  d.data()[1] = 10.f;
-  d.data()[4] = 4.f;
-  d.data()[5] = 30.f;
+  const Tensor d = prior_with_mean_min_3_and_mean_max_20();
   // Factors 0.5 and 2, momentum 0.5: new_min = 1.5, so 0.5 * 0.1 + 0.5 * 1.5 = 0.8;
   // new_max = 40, so 0.5 * 20 + 0.5 * 40 = 30.
   enc.update_bins(d, 0.1, 0.5, 0.5, 2.0);
