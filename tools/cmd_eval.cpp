@@ -1,7 +1,6 @@
 // ddepth eval: the seven metrics of D_t, D^pr and the constant baseline on a split, printed in
 // the layout of the paper's Tables 1 and 2 and written as JSON and markdown.
 #include <cstdio>
-#include <cstdlib>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -9,9 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "core/autograd.h"
 #include "core/error.h"
-#include "nn/layers.h"
 #include "core/file_io.h"
 #include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/checkpoint.h"
@@ -77,40 +74,6 @@ Command add_eval(CLI::App& app) {
     dynamicdepth::DynamicDepthModel model(config, gen);
     dynamicdepth::load_model_weights(a->checkpoint, model);
     const auto dataset = dynamicdepth::open_dataset(config, a->split, false);
-    if (const char* nb = std::getenv("DD_DIAG_PRECISE_BN")) {  // DIAGNOSTIC, temporary
-      std::vector<std::shared_ptr<nn::BatchNorm2d>> bns;
-      std::function<void(const std::shared_ptr<nn::Module>&)> walk =
-          [&](const std::shared_ptr<nn::Module>& m) {
-            if (auto bn = std::dynamic_pointer_cast<nn::BatchNorm2d>(m)) bns.push_back(bn);
-            for (const auto& [n, c] : m->named_children()) walk(c);
-          };
-      for (const auto& [n, c] : model.named_children()) walk(c);
-      std::printf("precise BN over %s batches, %zu BN layers\n", nb, bns.size());
-      for (auto& bn : bns) {
-        bn->running_mean.fill_(0.f);
-        bn->running_var.fill_(1.f);
-      }
-      const auto train_set = dynamicdepth::open_dataset(config, "train", false);
-      Generator pick(123);
-      model.train();
-      NoGradGuard no_grad;
-      const int nbatches = std::atoi(nb);
-      for (int k = 0; k < nbatches; ++k) {
-        for (auto& bn : bns) bn->momentum = 1.f / float(k + 1);
-        std::vector<data::Sample> samples;
-        for (int64_t i = 0; i < config.batch_size; ++i) {
-          Generator unused(0);
-          samples.push_back(train_set->get(int64_t(pick.uniform() * train_set->size()) % train_set->size(), unused));
-        }
-        const data::Batch batch = data::collate(samples);
-        const Tensor prev = batch.frames.select(1, 0).contiguous();
-        const Tensor target = batch.frames.select(1, batch.target).contiguous();
-        const Tensor S_prev = batch.masks.select(1, 0).contiguous();
-        const Tensor S_t = batch.masks.select(1, batch.target).contiguous();
-        model.predict(prev, target, S_prev, S_t, batch.intrinsics);
-      }
-      for (auto& bn : bns) bn->momentum = 0.1f;
-    }
     // What the split read, in words: the synthetic split, the frame list, or every frame.
     std::string frames = config.dataset == "synth" ? config.data_path + " split " + a->split
                                                    : dynamicdepth::split_list(config, a->split);
