@@ -26,7 +26,8 @@ PoseNet::PoseNet(Generator& gen, NetworkWidths widths) {
 }
 
 void PoseNet::set_initial_forward_motion(double distance) {
-  pose->net[3]->bias.data()[5] = float(-distance / nn::PoseDecoder::kOutputScale);
+  constexpr int kTranslationZ = 5;  // outputs: axis-angle 0-2, translation 3-5
+  pose->net[3]->bias.data()[kTranslationZ] = float(-distance / nn::PoseDecoder::kOutputScale);
 }
 
 Tensor PoseNet::forward(const Tensor& earlier, const Tensor& later) {

@@ -25,6 +25,8 @@ def main():
     split = sys.argv[4] if len(sys.argv) == 5 else "test"
     with open(f"{root}/manifest.json") as f:
         manifest = json.load(f)
+    if split not in manifest["split"]:
+        sys.exit(f"{root}/manifest.json: no split '{split}' (it has {', '.join(manifest['split'])})")
     scale = float(manifest["depth_scale"])
     depths = []
     for seq in manifest["split"][split]:
