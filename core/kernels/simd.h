@@ -1,5 +1,5 @@
 // Sixteen floats at a time on any CPU: the vector operations the convolution kernels are written
-// in (conv.cpp, conv_few_outputs.cpp, panel_runner.h).
+// in (conv.cpp, conv_im2col.cpp, conv_few_outputs.cpp, panel_runner.h).
 //
 // Where the build has AVX-512 (-march=native on this project's machines) every function is one
 // intrinsic and the kernels compile to exactly the instructions they had when they were written
