@@ -15,6 +15,14 @@ std::string minutes(double seconds) {
   return buf;
 }
 
+// a and b with 3 decimals, or with as many more (up to 6) as it takes for them to read apart when
+// they differ: a measured 0.1502 against the threshold 0.150 must not print as "0.150".
+int digits_apart(double a, double b) {
+  int digits = 3;
+  while (digits < 6 && a != b && format_fixed(a, digits) == format_fixed(b, digits)) ++digits;
+  return digits;
+}
+
 std::string joined(const std::vector<std::string>& items) {
   std::string s;
   for (size_t i = 0; i < items.size(); ++i) s += (i > 0 ? ", " : "") + items[i];
@@ -24,8 +32,9 @@ std::string joined(const std::vector<std::string>& items) {
 DemoTarget accuracy_target(const EvalResult& final_depth) {
   DemoTarget t;
   t.target = "synthetic Abs Rel of D_t at most " + format_fixed(kMaxAbsRel, 3);
-  t.measured = format_fixed(final_depth.all.abs_rel, 3);
-  t.met = final_depth.all.abs_rel <= kMaxAbsRel;
+  const double abs_rel = final_depth.all.abs_rel;
+  t.measured = format_fixed(abs_rel, digits_apart(abs_rel, kMaxAbsRel));
+  t.met = abs_rel <= kMaxAbsRel;
   return t;
 }
 
@@ -36,9 +45,10 @@ DemoTarget dynamic_target(const EvalResult& final_depth, const EvalResult& prior
     t.measured = "no test image has ground truth on a dynamic object";
     return t;
   }
-  t.measured = format_fixed(final_depth.dynamic.abs_rel, 3) + " against " +
-               format_fixed(prior.dynamic.abs_rel, 3);
-  t.met = final_depth.dynamic.abs_rel < prior.dynamic.abs_rel;
+  const double ours = final_depth.dynamic.abs_rel, theirs = prior.dynamic.abs_rel;
+  const int digits = digits_apart(ours, theirs);
+  t.measured = format_fixed(ours, digits) + " against " + format_fixed(theirs, digits);
+  t.met = ours < theirs;
   return t;
 }
 

@@ -73,6 +73,24 @@ TEST_CASE("demo targets: where each threshold lies", "[demo_targets]") {
         false);
 }
 
+TEST_CASE("demo targets: a value that rounds to its threshold prints the digits that decide",
+          "[demo_targets]") {
+  const DemoTiming fast = whole_job(100);
+  // The 9000-step run of session 23 scored 0.1502: "0.150" beside "[no] at most 0.150" would
+  // contradict itself, so the fourth decimal is printed; 0.1500 itself stays "0.150".
+  const auto near =
+      demo_targets(result(0.1502, 0.2594), result(0.1572, 0.2574), result(1, 1), fast);
+  CHECK(near[0].met == false);
+  CHECK(near[0].measured == "0.1502");
+  CHECK(demo_targets(result(0.15, 0.2), result(0.2, 0.3), result(1, 1), fast)[0].measured ==
+        "0.150");
+  // 0.2594 against 0.2574 reads apart at 3 decimals; 0.25941 against 0.25938 needs 5.
+  CHECK(near[1].measured == "0.259 against 0.257");
+  const auto level = demo_targets(result(0.1, 0.25941), result(0.1, 0.25938), result(1, 1), fast);
+  CHECK(level[1].met == false);
+  CHECK(level[1].measured == "0.25941 against 0.25938");
+}
+
 TEST_CASE("demo targets: what cannot be judged says why", "[demo_targets]") {
   // No dynamic ground truth: target 2 is not judged, target 3 compares the all-pixel rows only.
   const auto no_dynamic =
