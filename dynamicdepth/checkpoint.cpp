@@ -10,6 +10,7 @@ namespace {
 
 const char* kModel = "model.";
 const char* kAdam = "adam.";
+const char* kAverage = "ema.";
 
 nn::StateDict with_prefix(const nn::StateDict& d, const std::string& prefix) {
   nn::StateDict out;
@@ -38,9 +39,13 @@ int64_t meta_int(const nn::Metadata& meta, const std::string& key, const std::st
 }  // namespace
 
 void save_checkpoint(const std::string& path, const nn::Module& model, const nn::Adam& adam,
-                     const Config& config, const TrainPosition& pos, const Generator& gen) {
+                     const Config& config, const TrainPosition& pos, const Generator& gen,
+                     const nn::WeightAverage* average) {
   nn::StateDict all = with_prefix(model.state_dict(), kModel);
   for (auto& [name, t] : with_prefix(adam.state_dict(), kAdam)) all[name] = t;
+  if (average) {
+    for (auto& [name, t] : with_prefix(average->state_dict(), kAverage)) all[name] = t;
+  }
   std::ostringstream rng;
   rng << const_cast<Generator&>(gen).engine();
   const nn::Metadata meta = {{"format", "ddepth-checkpoint-1"},
@@ -54,7 +59,7 @@ void save_checkpoint(const std::string& path, const nn::Module& model, const nn:
 }
 
 LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn::Adam& adam,
-                                 Generator& gen) {
+                                 Generator& gen, nn::WeightAverage* average) {
   nn::Metadata meta;
   const nn::StateDict all = nn::load_safetensors(path, &meta);
   DD_CHECK(meta.count("format") && meta.at("format") == "ddepth-checkpoint-1", path,
@@ -70,6 +75,12 @@ LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn:
   // Check everything before changing anything.
   model.load_state_dict(strip_prefix(all, kModel), path);
   adam.load_state_dict(strip_prefix(all, kAdam), path);
+  if (average) {
+    const nn::StateDict stored = strip_prefix(all, kAverage);
+    DD_CHECK(!stored.empty(), path,
+             ": the run keeps a weight average (ema_decay) but the checkpoint holds none");
+    average->load_state_dict(stored, path);
+  }
   std::istringstream rng(meta.at("rng"));
   rng >> gen.engine();
   DD_CHECK(!rng.fail(), path, ": checkpoint metadata 'rng' is not a generator state");
@@ -88,10 +99,17 @@ Config checkpoint_config(const std::string& path) {
   return config_from_json(meta.at("config"), path + " (stored config)");
 }
 
-void load_model_weights(const std::string& path, nn::Module& model) {
+bool load_model_weights(const std::string& path, nn::Module& model, WeightChoice choice) {
   const nn::StateDict all = nn::load_safetensors(path);
+  nn::StateDict average = strip_prefix(all, kAverage);
+  if (choice == WeightChoice::Final && !average.empty()) {
+    average.erase("num_updates");
+    model.load_state_dict(average, path + " (weight average)");
+    return true;
+  }
   const nn::StateDict model_part = strip_prefix(all, kModel);
   model.load_state_dict(model_part.empty() ? all : model_part, path);
+  return false;
 }
 
 }  // namespace dd::dynamicdepth

@@ -97,6 +97,7 @@ const std::map<std::string, Field>& schema() {
       {"lr_step_steps", field(&Config::lr_step_steps)},
       {"lr_gamma", field(&Config::lr_gamma)},
       {"lr_warmup_steps", field(&Config::lr_warmup_steps)},
+      {"ema_decay", field(&Config::ema_decay)},
       {"freeze_after_steps", field(&Config::freeze_after_steps)},
       {"ssim_weight", field(&Config::ssim_weight)},
       {"smoothness_weight", field(&Config::smoothness_weight)},
@@ -245,6 +246,8 @@ void validate(const Config& c) {
   DD_CHECK(c.max_steps >= 0, "config: 'max_steps' must be >= 0, got ", c.max_steps);
   DD_CHECK(c.lr_step_epochs >= 1, "config: 'lr_step_epochs' must be >= 1, got ", c.lr_step_epochs);
   DD_CHECK(c.lr_step_steps >= 0, "config: 'lr_step_steps' must be >= 0, got ", c.lr_step_steps);
+  DD_CHECK(c.ema_decay >= 0 && c.ema_decay < 1, "config: 'ema_decay' must be in [0, 1), got ",
+           c.ema_decay);
   DD_CHECK(c.lr_warmup_steps >= 0, "config: 'lr_warmup_steps' must be >= 0, got ",
            c.lr_warmup_steps);
   DD_CHECK(c.lr_gamma > 0 && c.lr_gamma <= 1, "config: 'lr_gamma' must be in (0, 1], got ",

@@ -88,6 +88,10 @@ struct Config {
   // > 0: the first N steps ramp the learning rate linearly, step k (from 0) at (k + 1) / N of
   // the scheduled rate (not in METHOD.md; measured in METHOD_NOTES, off by default).
   int64_t lr_warmup_steps = 0;
+  // > 0: keep an exponential moving average of the weights (nn/weight_average.h) with this
+  // decay; validation, evaluation, inference and init_from read the average (not in METHOD.md;
+  // measured in METHOD_NOTES). 0: off.
+  double ema_decay = 0.0;
   int64_t freeze_after_steps = 0;  // freeze the depth prior and pose nets after N steps (0 = never)
   double ssim_weight = 0.85;
   // Where each scale's photometric loss is computed: "full_resolution" (Monodepth2: the disparity

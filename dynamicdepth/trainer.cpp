@@ -226,8 +226,11 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
     model_->pose->encoder->load_pretrained(imagenet, config_.pretrained);
     model_->matching->encoder->load_pretrained_backbone(imagenet, config_.pretrained);
   }
+  // From the weights the run starts with (init_from's or the pretrained ones included).
+  if (config_.ema_decay > 0)
+    average_ = std::make_unique<nn::WeightAverage>(*model_, config_.ema_decay);
   if (!options_.resume.empty()) {
-    LoadedCheckpoint ck = load_checkpoint(options_.resume, *model_, *adam_, gen_);
+    LoadedCheckpoint ck = load_checkpoint(options_.resume, *model_, *adam_, gen_, average_.get());
     position_ = ck.position;
     // Stopping at the step the checkpoint holds is a finished run (nothing to do); an end before
     // it cannot be honoured without the weights of that step, which are gone.
@@ -260,6 +263,8 @@ void Trainer::apply_phase(Phase phase) {
 }
 
 double Trainer::validate(int64_t step) {
+  std::unique_ptr<nn::AveragedWeightsScope> averaged;
+  if (average_) averaged = std::make_unique<nn::AveragedWeightsScope>(*model_, *average_);
   const ModelEvaluation e = evaluate_model(*model_, *val_set_, eval_protocol(config_.dataset),
                                            config_.val_samples, config_.batch_size);
   nlohmann::json j = {{"step", step},
@@ -367,7 +372,9 @@ TrainSummary Trainer::run() {
   struct ProfileOff {
     ~ProfileOff() { profile::set_enabled(false); }
   } profile_off;
-  auto save = [&] { save_checkpoint(checkpoint, *model_, *adam_, config_, position_, gen_); };
+  auto save = [&] {
+    save_checkpoint(checkpoint, *model_, *adam_, config_, position_, gen_, average_.get());
+  };
 
   while (position_.step < total_steps_) {
     loader.start_epoch(position_.epoch);
@@ -436,6 +443,7 @@ TrainSummary Trainer::run() {
       model_->matching->encoder->update_bins(r.depth_prior, config_.min_depth,
                                              config_.bins_momentum, config_.bins_min_factor,
                                              config_.bins_max_factor);
+      if (average_) average_->update(*model_);
       times.lap(StepTimes::Optimizer);
       times.step_done();
       if (profiling) {

@@ -8,7 +8,9 @@
 // weights, with a message naming the term; it never reaches a checkpoint.
 // Resuming (`resume` = a checkpoint path) continues so that the run ends with the same weights as
 // one that never stopped: the data order and augmentation are functions of (seed, epoch, sample),
-// and the generator, optimiser, bins and position are restored.
+// and the generator, optimiser, bins, weight average and position are restored.
+// With ema_decay > 0 an exponential average of the weights follows every step; validation reads
+// it, and so do eval, infer and init_from (load_model_weights).
 #pragma once
 
 #include <functional>
@@ -75,6 +77,7 @@ class Trainer {
   std::shared_ptr<DynamicDepthModel> model_;
   std::unique_ptr<nn::Adam> adam_;
   std::unique_ptr<nn::StepLR> scheduler_;
+  std::unique_ptr<nn::WeightAverage> average_;  // when ema_decay > 0
   std::shared_ptr<data::Dataset> train_set_, val_set_;
   TrainPosition position_;
   int64_t total_steps_ = 0;

@@ -34,7 +34,8 @@ std::string dynamic_masks_source(const dynamicdepth::Config& c) {
 
 Command add_eval(CLI::App& app) {
   struct Args {
-    std::string checkpoint, out = "outputs/eval", split = "test", protocol = "auto";
+    std::string checkpoint, out = "outputs/eval", split = "test", protocol = "auto",
+                            weights = "final";
     std::vector<std::string> set;
     int64_t max_samples = 1000000;
     int panels = 4;
@@ -45,6 +46,11 @@ Command add_eval(CLI::App& app) {
       ->required();
   app.add_option("--set", a->set, "override a config key (dataset, data_path, ...)");
   app.add_option("--split", a->split, "the split to evaluate")->capture_default_str();
+  app.add_option("--weights", a->weights,
+                 "final (the weight average when the run kept one, ema_decay) or live (the "
+                 "trained weights themselves)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"final", "live"}));
   app.add_option("--protocol", a->protocol,
                  "crop and depth cap: auto (by data set), kitti (Garg crop), cityscapes, none")
       ->capture_default_str()
@@ -72,7 +78,15 @@ Command add_eval(CLI::App& app) {
     dynamicdepth::apply_overrides(config, a->set);
     Generator gen(config.seed);
     dynamicdepth::DynamicDepthModel model(config, gen);
-    dynamicdepth::load_model_weights(a->checkpoint, model);
+    const bool averaged =
+        dynamicdepth::load_model_weights(a->checkpoint, model,
+                                         a->weights == "live" ? dynamicdepth::WeightChoice::Live
+                                                              : dynamicdepth::WeightChoice::Final);
+    if (averaged)
+      std::printf(
+          "eval: the run's weight average (ema_decay %g; --weights live for the trained "
+          "weights)\n",
+          config.ema_decay);
     const auto dataset = dynamicdepth::open_dataset(config, a->split, false);
     // What the split read, in words: the synthetic split, the frame list, or every frame.
     std::string frames = config.dataset == "synth" ? config.data_path + " split " + a->split
@@ -141,6 +155,7 @@ Command add_eval(CLI::App& app) {
       j["pose"] = nlohmann::ordered_json::parse(dynamicdepth::pose_json(e.pose));
     j["dynamic_masks"] = masks;
     j["checkpoint"] = a->checkpoint;
+    j["weights"] = averaged ? "weight average" : "trained";
     j["split"] = a->split;
     j["frames"] = frames;
     j["protocol"] = a->protocol == "auto" ? config.dataset + " (auto)" : a->protocol;

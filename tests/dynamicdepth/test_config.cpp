@@ -62,6 +62,8 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   apply_overrides(c, {"seed=18446744073709551615"});
   CHECK(c.seed == 18446744073709551615ull);
   CHECK_THROWS_WITH(apply_overrides(c, {"seed=-1"}), Catch::Contains("'seed' must be >= 0"));
+  CHECK_THROWS_WITH(apply_overrides(c, {"ema_decay=1"}),
+                    Catch::Contains("'ema_decay' must be in [0, 1), got 1"));
   CHECK_THROWS_WITH(apply_overrides(c, {"max_steps=18446744073709551615"}),
                     Catch::Contains("'max_steps' is too large, got 18446744073709551615"));
 }

@@ -1,6 +1,7 @@
 // The training loop end to end on a tiny rendered street: losses are finite, a resumed run ends
-// with exactly the weights of one that never stopped (also with a step-based lr schedule), a NaN
-// stops the step by name, per-scale photometric losses; and two steps on Cityscapes' layout.
+// with exactly the weights of one that never stopped (also with a step-based lr schedule and
+// with a weight average), a NaN stops the step by name, per-scale photometric losses; and two
+// steps on Cityscapes' layout.
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -14,7 +15,9 @@
 
 #include "data/data_test_util.h"
 #include "dynamicdepth/data/loader.h"
+#include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/trainer.h"
+#include "nn/safetensors.h"
 #include "street_util.h"
 
 using namespace dd;
@@ -458,4 +461,60 @@ TEST_CASE("split_file with {split} gives KITTI a frame list per split", "[traine
   CHECK(kitti_split_ignored(c));
   c.dataset = "cityscapes";  // its splits are folders
   CHECK_FALSE(kitti_split_ignored(c));
+}
+
+TEST_CASE("with ema_decay the weight average resumes exactly and validation reads it",
+          "[trainer]") {
+  const dd_test::TempDir a, b;
+  Config ca = tiny_config(a.path().string()), cb = tiny_config(b.path().string());
+  ca.ema_decay = cb.ema_decay = 0.9;
+  ca.val_every = cb.val_every = 4;
+  double validated = -1;
+  TrainOptions straight_options{"", 0, true, {}};
+  straight_options.on_validation = [&](int64_t, double abs_rel) { validated = abs_rel; };
+  Trainer straight(ca, straight_options);
+  CHECK(straight.run().steps == 4);
+  Trainer first(cb, TrainOptions{"", 2, true, {}});
+  CHECK(first.run().steps == 2);
+  const std::string ck_b = (b.path() / "checkpoint.safetensors").string();
+  Trainer second(cb, TrainOptions{ck_b, 0, true, {}});
+  CHECK(second.run().steps == 2);
+
+  // The averages of the two runs, bit for bit (the update count included), and not the weights.
+  const std::string ck_a = (a.path() / "checkpoint.safetensors").string();
+  const nn::StateDict all_a = nn::load_safetensors(ck_a), all_b = nn::load_safetensors(ck_b);
+  int64_t averaged = 0, differing = 0, away_from_live = 0;
+  for (const auto& [name, t] : all_a) {
+    if (name.rfind("ema.", 0) != 0) continue;
+    averaged++;
+    const auto va = t.to_vector(), vb = all_b.at(name).to_vector();
+    for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
+    if (name == "ema.num_updates") {
+      CHECK(va[0] == 4.f);
+      continue;
+    }
+    const auto live = all_a.at("model." + name.substr(4)).to_vector();
+    for (size_t i = 0; i < va.size(); ++i) away_from_live += va[i] != live[i];
+  }
+  CHECK(averaged == int64_t(straight.model().state_dict().size()) + 1);
+  CHECK(differing == 0);
+  CHECK(away_from_live > 0);
+
+  // Validation at step 4 scored the average: the same number from a model given the average.
+  Generator gen(0);
+  DynamicDepthModel final_model(ca, gen), live_model(ca, gen);
+  CHECK(load_model_weights(ck_a, final_model));
+  CHECK_FALSE(load_model_weights(ck_a, live_model, WeightChoice::Live));
+  const auto val_set = open_dataset(ca, ca.val_split, false);
+  const auto score = [&](DynamicDepthModel& m) {
+    return evaluate_model(m, *val_set, eval_protocol(ca.dataset), ca.val_samples, ca.batch_size)
+        .final_depth.all.abs_rel;
+  };
+  CHECK(validated == score(final_model));
+  CHECK(validated != score(live_model));
+  // The trained weights were given back after validation: the live model is the trainer's own.
+  const nn::StateDict mine = straight.model().state_dict(), loaded = live_model.state_dict();
+  int64_t not_given_back = 0;
+  for (const auto& [name, t] : mine) not_given_back += t.to_vector() != loaded.at(name).to_vector();
+  CHECK(not_given_back == 0);
 }
