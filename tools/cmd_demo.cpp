@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/file_io.h"
+#include "core/kernels/simd.h"
 #include "core/progress.h"
 #include "dynamicdepth/breakdown.h"
 #include "dynamicdepth/demo_targets.h"
@@ -63,8 +64,18 @@ TrainSummary train_or_resume(const Config& config, const char* what) {
   return s;
 }
 
+// The training config the demo uses unless --config names one: as many steps as fit the job's 30
+// minutes with this build's kernels. Without AVX-512 a training step takes about 1.5 times as long
+// (docs/BENCHMARKS.md section 8), and the 2600 steps of configs/demo.json would take about 33
+// minutes on a fresh machine of this kind; configs/demo_portable.json is the same config with
+// 1800 steps (about 24 minutes there). README "How long it takes".
+std::string default_demo_config() {
+  return std::string(simd::instruction_set()) == "AVX-512" ? "configs/demo.json"
+                                                           : "configs/demo_portable.json";
+}
+
 struct DemoArgs {
-  std::string out = "outputs/demo", data = "data/synth", config = "configs/demo.json";
+  std::string out = "outputs/demo", data = "data/synth", config = default_demo_config();
   std::string kitti = "../shared/data/kitti_tiny", kitti_copy = "data/kitti_tiny";
   bool kitti_given = false;  // --kitti on the command line: its folder must exist
   int64_t kitti_steps = 60;
@@ -133,7 +144,11 @@ Command add_demo(CLI::App& app) {
   app.add_option("--out", a->out, "output folder")->capture_default_str();
   app.add_option("--data", a->data, "synthetic data set (rendered when missing)")
       ->capture_default_str();
-  app.add_option("--config", a->config, "training config")->capture_default_str();
+  app.add_option("--config", a->config,
+                 "training config (the default is the one whose length fits 30 minutes with "
+                 "this build's kernels: configs/demo.json with AVX-512, configs/demo_portable.json "
+                 "without)")
+      ->capture_default_str();
   CLI::Option* kitti =
       app.add_option("--kitti", a->kitti, "the KITTI frames to fit (kitti_tiny layout)")
           ->capture_default_str();
@@ -155,6 +170,8 @@ Command add_demo(CLI::App& app) {
     // 0. What the demo needs from outside, checked before twenty minutes of rendering and training
     //    rather than after them: the training config and the KITTI frames to fit (copied now).
     Config config = load_config(a->config);
+    std::printf("[demo] training config %s: %lld steps (%s kernels)\n", a->config.c_str(),
+                static_cast<long long>(config.max_steps), simd::instruction_set());
     config.data_path = a->data;
     config.out_dir = a->out + "/train";
     const std::string checkpoint = config.out_dir + "/checkpoint.safetensors";

@@ -610,11 +610,14 @@ TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
   TempDir dir;
   // One default of each, as CLI11 prints it (NAME TEXT=default); train's keys have theirs in the
   // config file its footer names.
+  // The demo's default follows the build's kernels (tools/cmd_demo.cpp), which --version names.
+  const bool avx512 = says(ddepth("--version", dir.path()), "kernels: AVX-512");
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"synth", "--sequences INT=40"},
       {"eval", "--out TEXT=outputs/eval"},
       {"infer", "--out TEXT=outputs/infer"},
-      {"demo", "--config TEXT=configs/demo.json"},
+      {"demo",
+       avx512 ? "--config TEXT=configs/demo.json" : "--config TEXT=configs/demo_portable.json"},
       {"train", "Defaults of every key: configs/default.json"}};
   for (const auto& [command, shown] : cases) {
     INFO(command);

@@ -12,6 +12,21 @@ TEST_CASE("configs/default.json holds exactly the built-in defaults", "[config]"
   CHECK(config_to_json(from_file) == config_to_json(Config{}));
 }
 
+TEST_CASE("configs/demo_portable.json is the demo's config but for its length", "[config]") {
+  // The demo's default without AVX-512 (tools/cmd_demo.cpp): 1800 steps instead of 2600, the
+  // learning-rate step at the same place (0.77 of the run); every other key the same.
+  const std::string dir = std::string(DD_SOURCE_DIR) + "/configs/";
+  Config demo = load_config(dir + "demo.json");
+  const Config portable = load_config(dir + "demo_portable.json");
+  CHECK(demo.max_steps == 2600);
+  CHECK(demo.lr_step_steps == 2000);
+  CHECK(portable.max_steps == 1800);
+  CHECK(portable.lr_step_steps == 1400);
+  demo.max_steps = portable.max_steps;
+  demo.lr_step_steps = portable.lr_step_steps;
+  CHECK(config_to_json(demo) == config_to_json(portable));
+}
+
 TEST_CASE("a config file overrides a subset, --set overrides one key", "[config]") {
   Config c = config_from_json(R"({"batch_size": 2, "domd": false, "lr": 2e-4})", "my.json");
   CHECK(c.batch_size == 2);
