@@ -1,6 +1,7 @@
 // ddepth demo: the main job, from nothing but the repository.
 //   1. renders the default synthetic street into data/synth (unless it is there);
-//   2. trains DynamicDepth on it (configs/demo.json; a rerun resumes an interrupted training);
+//   2. trains DynamicDepth on it (configs/demo.json, or configs/demo_portable.json without AVX-512;
+//      a rerun resumes an interrupted training);
 //   3. evaluates D_t, D^pr and the constant baseline on the synthetic test split;
 //   4. fits the seven real KITTI frames (copied into data/kitti_tiny with their licence before
 //      anything else, so that a missing folder fails at once) without their depth, starting from
