@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 
 #include "core/autograd.h"
@@ -263,8 +264,8 @@ void Trainer::apply_phase(Phase phase) {
 }
 
 double Trainer::validate(int64_t step) {
-  std::unique_ptr<nn::AveragedWeightsScope> averaged;
-  if (average_) averaged = std::make_unique<nn::AveragedWeightsScope>(*model_, *average_);
+  std::optional<nn::AveragedWeightsScope> averaged;  // the average in the model until the end
+  if (average_) averaged.emplace(*model_, *average_);
   const ModelEvaluation e = evaluate_model(*model_, *val_set_, eval_protocol(config_.dataset),
                                            config_.val_samples, config_.batch_size);
   nlohmann::json j = {{"step", step},

@@ -25,7 +25,6 @@ WeightAverage::WeightAverage(const Module& model, double decay) : decay_(decay) 
   for (const auto& [name, t] : model.state_dict()) {
     DD_CHECK(name != kUpdates, "weight average: the model has a tensor named '", kUpdates, "'");
     average_[name] = t.clone();
-    if (is_counter(name)) copied_.push_back(name);
   }
 }
 
@@ -46,7 +45,7 @@ void WeightAverage::update(const Module& model) {
     DD_CHECK(it != live.end() && it->second.shape() == a.shape(),
              "weight average: the model's tensor '", name, "' is missing or has another shape");
     const Tensor w = it->second.contiguous();
-    if (std::find(copied_.begin(), copied_.end(), name) != copied_.end()) {
+    if (is_counter(name)) {
       a.copy_(w);
       continue;
     }

@@ -11,7 +11,6 @@
 
 #include <cstdint>
 #include <string>
-#include <vector>
 
 #include "nn/module.h"
 
@@ -38,7 +37,6 @@ class WeightAverage {
 
  private:
   StateDict average_;
-  std::vector<std::string> copied_;  // names copied rather than averaged
   double decay_;
   int64_t updates_ = 0;
 };
