@@ -1,6 +1,7 @@
 #include "dynamicdepth/checkpoint.h"
 
 #include <filesystem>
+#include <random>
 #include <sstream>
 
 #include "nn/safetensors.h"
@@ -72,18 +73,23 @@ LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn:
   out.position.batch = meta_int(meta, "batch", path);
   out.position.frozen = meta_int(meta, "frozen", path) != 0;
   DD_CHECK(meta.count("rng"), path, ": checkpoint metadata lacks 'rng'");
-  // Check everything before changing anything.
+  std::mt19937_64 engine;
+  std::istringstream rng(meta.at("rng"));
+  rng >> engine;
+  DD_CHECK(!rng.fail(), path, ": checkpoint metadata 'rng' is not a generator state");
+  nn::StateDict stored_average;
+  if (average) {
+    stored_average = strip_prefix(all, kAverage);
+    DD_CHECK(!stored_average.empty(), path,
+             ": the run keeps a weight average (ema_decay) but the checkpoint holds none");
+  }
+  // What the metadata says is checked before anything changes; each load below is
+  // all-or-nothing on its own (a mismatch in a later part leaves the earlier ones loaded, and the
+  // caller stops with the error).
   model.load_state_dict(strip_prefix(all, kModel), path);
   adam.load_state_dict(strip_prefix(all, kAdam), path);
-  if (average) {
-    const nn::StateDict stored = strip_prefix(all, kAverage);
-    DD_CHECK(!stored.empty(), path,
-             ": the run keeps a weight average (ema_decay) but the checkpoint holds none");
-    average->load_state_dict(stored, path);
-  }
-  std::istringstream rng(meta.at("rng"));
-  rng >> gen.engine();
-  DD_CHECK(!rng.fail(), path, ": checkpoint metadata 'rng' is not a generator state");
+  if (average) average->load_state_dict(stored_average, path);
+  gen.engine() = engine;
   return out;
 }
 

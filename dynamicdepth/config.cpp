@@ -73,6 +73,7 @@ const std::map<std::string, Field>& schema() {
       {"max_depth_bin", field(&Config::max_depth_bin)},
       {"initial_depth", field(&Config::initial_depth)},
       {"initial_forward_motion", field(&Config::initial_forward_motion)},
+      {"zero_init_residual", field(&Config::zero_init_residual)},
       {"photometric_scales", field(&Config::photometric_scales)},
       {"bins_momentum", field(&Config::bins_momentum)},
       {"bins_min_factor", field(&Config::bins_min_factor)},

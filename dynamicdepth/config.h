@@ -55,6 +55,9 @@ struct Config {
   // Forward motion per frame that the pose net outputs before training (the depth's units; its
   // translation-z bias is set to match); 0 keeps the initialisation, translations near 0.
   double initial_forward_motion = 0.0;
+  // Start every ResNet block of the three encoders as its shortcut (bn2's scale 0,
+  // nn::ResNet18Encoder::zero_init_residual); pretrained weights, when given, replace it.
+  bool zero_init_residual = false;
   std::string pretrained = "";  // optional safetensors of an ImageNet ResNet18
   std::string init_from = "";   // optional checkpoint whose model weights start the training
 

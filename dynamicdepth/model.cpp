@@ -76,6 +76,11 @@ DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config
     matching->depth->set_initial_disparity(static_cast<float>(s));
   }
   if (cfg.initial_forward_motion > 0) pose->set_initial_forward_motion(cfg.initial_forward_motion);
+  if (cfg.zero_init_residual) {
+    prior->encoder->zero_init_residual();
+    pose->encoder->zero_init_residual();
+    matching->encoder->zero_init_residual();
+  }
 }
 
 CostVolumeOptions DynamicDepthModel::cost_volume_options() const {

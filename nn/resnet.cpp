@@ -72,6 +72,11 @@ Tensor ResNet18Encoder::stem(const Tensor& x) {
   return bn1->forward_relu(conv1->forward(normalised));
 }
 
+void ResNet18Encoder::zero_init_residual() {
+  NoGradGuard no_grad;
+  for (const auto& block : blocks) block->bn2->weight.fill_(0.f);
+}
+
 std::shared_ptr<Module> ResNet18Encoder::layer(int index) const {
   DD_CHECK(index >= 1 && index <= 4, "ResNet18Encoder: layer index must be 1..4, got ", index);
   return named_children()[1 + index].second;  // conv1, bn1, layer1..layer4

@@ -45,6 +45,10 @@ class ResNet18Encoder : public Module {
   // weights are repeated num_frames times along the input channels and divided by num_frames.
   // Keys the encoder lacks (fc.*) are ignored. Only for width 64 (ImageNet's shapes).
   void load_pretrained(const StateDict& imagenet, const std::string& source);
+  // Sets every block's last BatchNorm scale (bn2.weight) to 0, so that each block starts as its
+  // shortcut alone (the identity, or the 1x1 downsampling) and the untrained encoder is a shallow
+  // net that deepens as the scales grow: Goyal et al. 2017, torchvision's zero_init_residual.
+  void zero_init_residual();
 
   int num_frames;
   std::array<int64_t, 5> channels;

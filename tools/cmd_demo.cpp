@@ -71,8 +71,7 @@ TrainSummary train_or_resume(const Config& config, const char* what) {
 // minutes on a fresh machine of this kind; configs/demo_portable.json is the same config with
 // 1800 steps (about 24 minutes there). README "How long it takes".
 std::string default_demo_config() {
-  return std::string(simd::instruction_set()) == "AVX-512" ? "configs/demo.json"
-                                                           : "configs/demo_portable.json";
+  return simd::has_avx512() ? "configs/demo.json" : "configs/demo_portable.json";
 }
 
 struct DemoArgs {

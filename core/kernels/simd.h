@@ -62,6 +62,11 @@ constexpr mask16 kAll = 0xFFFF;
 // the compiler makes of GCC's vector extensions for the target, e.g. SSE2). Said by ddepth
 // --version, the profile and the benchmarks, so that a figure names the path it measured.
 const char* instruction_set();
+// Whether this build's kernels take the AVX-512 path, for choices that follow the step's speed
+// (the demo's default training length, tools/cmd_demo.cpp).
+constexpr bool has_avx512() {
+  return DD_SIMD_AVX512 != 0;
+}
 
 // The first n lanes (n clamped to [0, 16]).
 DD_SIMD_INLINE mask16 lanes(int64_t n) {

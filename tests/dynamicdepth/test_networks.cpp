@@ -194,3 +194,35 @@ TEST_CASE("initial_forward_motion starts the pose net's translation straight ahe
   CHECK_THROWS_WITH(config_from_json(R"({"initial_forward_motion": -1})", "cfg.json"),
                     Catch::Contains("'initial_forward_motion' must be 0 (off) or positive"));
 }
+
+TEST_CASE("zero_init_residual starts every ResNet block as its shortcut", "[networks]") {
+  Generator gen(5);
+  nn::ResNet18Encoder encoder(1, gen, 8);
+  encoder.zero_init_residual();
+  for (const auto& block : encoder.blocks) {
+    const std::vector<float> scale = block->bn2->weight.to_vector();
+    CHECK(std::all_of(scale.begin(), scale.end(), [](float s) { return s == 0.f; }));
+  }
+  // With bn2's scale 0 (and its shift 0) the residual branch outputs exactly 0: layer1.0 (stride
+  // 1, no downsampling) is relu(x) and layer2.0 is relu(down_bn(down_conv(x))), to the bit.
+  NoGradGuard no_grad;
+  const Tensor x = add(Tensor::rand({2, 8, 8, 8}, gen), -0.5f);
+  CHECK(encoder.blocks[0]->forward(x).to_vector() == relu(x).to_vector());
+  const auto& down = encoder.blocks[2];
+  REQUIRE(down->downsample);
+  CHECK(down->forward(x).to_vector() ==
+        relu(down->down_bn->forward(down->down_conv->forward(x))).to_vector());
+  // The config key reaches the three encoders; without it the scales stay torchvision's 1.
+  Config c;
+  c.encoder_width = c.pose_width = 8;
+  for (const bool zero : {false, true}) {
+    c.zero_init_residual = zero;
+    DynamicDepthModel model(c, gen);
+    for (const auto* e : {static_cast<nn::ResNet18Encoder*>(model.prior->encoder.get()),
+                          static_cast<nn::ResNet18Encoder*>(model.pose->encoder.get()),
+                          static_cast<nn::ResNet18Encoder*>(model.matching->encoder.get())}) {
+      CHECK(e->blocks.size() == 8);
+      CHECK(e->blocks.back()->bn2->weight.to_vector()[0] == (zero ? 0.f : 1.f));
+    }
+  }
+}

@@ -14,10 +14,13 @@
 #include <vector>
 
 #include "data/data_test_util.h"
+#include "dynamicdepth/checkpoint.h"
 #include "dynamicdepth/data/loader.h"
 #include "dynamicdepth/evaluate.h"
 #include "dynamicdepth/trainer.h"
+#include "nn/optim.h"
 #include "nn/safetensors.h"
+#include "nn/weight_average.h"
 #include "street_util.h"
 
 using namespace dd;
@@ -159,6 +162,39 @@ TEST_CASE("a resume that would end before the checkpoint's step is refused", "[t
   CHECK_THROWS_WITH(
       Trainer(c, TrainOptions{ck, 0, true, {}}),
       Catch::Contains(ck + ": the run is at step 2 but this config ends it at step 1"));
+}
+
+TEST_CASE("a resume with ema_decay from a checkpoint without an average is refused untouched",
+          "[trainer]") {
+  const dd_test::TempDir dir;
+  Config c = tiny_config(dir.path().string());
+  c.max_steps = 2;
+  Trainer(c, TrainOptions{"", 0, true, {}}).run();
+  const std::string ck = (dir.path() / "checkpoint.safetensors").string();
+  // What the trainer does on --resume with ema_decay set, and what the model held before: the
+  // refusal comes before the model, Adam or the generator are changed.
+  Generator init(7), gen(11);
+  DynamicDepthModel model(c, init);
+  nn::Adam adam(model.named_parameters(), nn::AdamOptions{});
+  nn::WeightAverage average(model, 0.9);
+  const nn::StateDict before = model.state_dict();
+  std::vector<std::vector<float>> values_before;
+  for (const auto& [name, t] : before) values_before.push_back(t.to_vector());
+  const auto draw_before = Generator(11).engine()();
+  CHECK_THROWS_WITH(load_checkpoint(ck, model, adam, gen, &average),
+                    Catch::Contains(ck + ": the run keeps a weight average (ema_decay) but the "
+                                         "checkpoint holds none"));
+  size_t i = 0, changed = 0;
+  for (const auto& [name, t] : model.state_dict()) changed += t.to_vector() != values_before[i++];
+  CHECK(changed == 0);
+  CHECK(gen.engine()() == draw_before);
+  // The trainer refuses sooner, since a resume keeps the stored config: load_checkpoint's own
+  // check is for a checkpoint whose config has ema_decay but whose tensors lack the average.
+  c.ema_decay = 0.9;
+  c.max_steps = 4;
+  CHECK_THROWS_WITH(Trainer(c, TrainOptions{ck, 0, true, {}}),
+                    Catch::Contains(ck + ": a resumed run keeps the config it was trained with, "
+                                         "but 'ema_decay' would change from 0.0 to 0.9"));
 }
 
 TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also across a resume",
