@@ -74,6 +74,7 @@ const std::map<std::string, Field>& schema() {
       {"initial_depth", field(&Config::initial_depth)},
       {"initial_forward_motion", field(&Config::initial_forward_motion)},
       {"zero_init_residual", field(&Config::zero_init_residual)},
+      {"consistency_on_dynamic", field(&Config::consistency_on_dynamic)},
       {"photometric_scales", field(&Config::photometric_scales)},
       {"bins_momentum", field(&Config::bins_momentum)},
       {"bins_min_factor", field(&Config::bins_min_factor)},

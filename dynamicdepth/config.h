@@ -58,6 +58,9 @@ struct Config {
   // Start every ResNet block of the three encoders as its shortcut (bn2's scale 0,
   // nn::ResNet18Encoder::zero_init_residual); pretrained weights, when given, replace it.
   bool zero_init_residual = false;
+  // ManyDepth's consistency term (D_t pulled towards the detached D^pr where the cost volume is
+  // unreliable) also on the dynamic pixels S_t, whose cost volume DOMD builds from D^pr itself.
+  bool consistency_on_dynamic = false;
   std::string pretrained = "";  // optional safetensors of an ImageNet ResNet18
   std::string init_from = "";   // optional checkpoint whose model weights start the training
 

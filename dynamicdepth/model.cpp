@@ -278,8 +278,13 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
       Tensor reliable, where_reliable;
       if (c.manydepth_consistency) {
         NoGradGuard no_grad;
-        const Tensor consistent =
+        Tensor consistent =
             consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full);
+        // With DOMD the cost volume on S_t is matched against I^d, which D^pr painted, so its
+        // argmin agrees with D^pr there by construction and ManyDepth's check never finds those
+        // pixels unreliable; consistency_on_dynamic counts them as unreliable.
+        if (c.consistency_on_dynamic)
+          consistent = mul(consistent, sub(Tensor::ones(S_t.shape()), S_t));
         reliable = mul(consistent, not_augmented);
         if (c.multi_reprojection == "reliable") where_reliable = reliable;
         if (c.multi_reprojection == "consistent") where_reliable = maximum(consistent, augmented);

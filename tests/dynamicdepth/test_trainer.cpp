@@ -480,6 +480,28 @@ TEST_CASE("off_image_masking changes the photometric terms only", "[trainer]") {
   CHECK(with.at("multi/reprojection") != without.at("multi/reprojection"));
 }
 
+TEST_CASE("consistency_on_dynamic adds the dynamic pixels to ManyDepth's term only", "[trainer]") {
+  // S_t enters the mask of ManyDepth's consistency term and nothing else: every other term of one
+  // step is the same to the bit with the key on and off, and that term (a mean over all pixels of
+  // |D_t - D^pr| where unreliable) can only grow when pixels join the unreliable ones.
+  Config c = tiny_config("unused");
+  c.batch_size = 2;
+  const data::Batch batch = first_training_batch(c);
+  REQUIRE(sum(batch.masks).item() > 0.f);
+  Config on = c;
+  on.consistency_on_dynamic = true;
+  const auto with = step_terms(on, batch), without = step_terms(c, batch);
+  REQUIRE(with.size() == without.size());
+  for (const auto& [name, value] : with) {
+    INFO(name);
+    CHECK(std::isfinite(value));
+    const bool depends =
+        name.find("consistency") != std::string::npos || name == "multi/total" || name == "total";
+    if (!depends) CHECK(value == without.at(name));
+  }
+  CHECK(with.at("multi/manydepth_consistency") > without.at("multi/manydepth_consistency"));
+}
+
 TEST_CASE("split_file with {split} gives KITTI a frame list per split", "[trainer]") {
   // KITTI has no split folders: the name of a split reaches its frames only through "{split}".
   Config c;
