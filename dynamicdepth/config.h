@@ -55,12 +55,9 @@ struct Config {
   // Forward motion per frame that the pose net outputs before training (the depth's units; its
   // translation-z bias is set to match); 0 keeps the initialisation, translations near 0.
   double initial_forward_motion = 0.0;
-  // Start every ResNet block of the three encoders as its shortcut (bn2's scale 0,
+  // Start every ResNet block of the three encoders as its shortcut (bn2's scale 0:
   // nn::ResNet18Encoder::zero_init_residual); pretrained weights, when given, replace it.
   bool zero_init_residual = false;
-  // ManyDepth's consistency term (D_t pulled towards the detached D^pr where the cost volume is
-  // unreliable) also on the dynamic pixels S_t, whose cost volume DOMD builds from D^pr itself.
-  bool consistency_on_dynamic = false;
   std::string pretrained = "";  // optional safetensors of an ImageNet ResNet18
   std::string init_from = "";   // optional checkpoint whose model weights start the training
 
@@ -68,6 +65,9 @@ struct Config {
   bool domd = true;                   // dynamic object motion disentanglement (Eq. 1-2)
   bool cycle_consistency = true;      // L_c: D_t supervises D^pr (Eq. 5-6)
   bool manydepth_consistency = true;  // ManyDepth's opposite term: D_t pulled to detached D^pr
+  // With manydepth_consistency: that term also on the dynamic pixels S_t, whose cost volume DOMD
+  // builds from D^pr itself. Both measured in docs/METHOD_NOTES.md, and off.
+  bool consistency_on_dynamic = false;
   // Where D_t's photometric loss applies, with manydepth_consistency (whose term covers the rest):
   //   all        every pixel (default);
   //   reliable   only where the cost volume is reliable and the sample not augmented: ManyDepth's
