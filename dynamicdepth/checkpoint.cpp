@@ -83,9 +83,9 @@ LoadedCheckpoint load_checkpoint(const std::string& path, nn::Module& model, nn:
     DD_CHECK(!stored_average.empty(), path,
              ": the run keeps a weight average (ema_decay) but the checkpoint holds none");
   }
-  // What the metadata says is checked before anything changes; each load below is
-  // all-or-nothing on its own (a mismatch in a later part leaves the earlier ones loaded, and the
-  // caller stops with the error).
+  // The metadata, the generator state and the weight average's presence are checked before
+  // anything changes; each load below is all-or-nothing on its own (a mismatch in a later part
+  // leaves the earlier ones loaded, and the caller stops with the error).
   model.load_state_dict(strip_prefix(all, kModel), path);
   adam.load_state_dict(strip_prefix(all, kAdam), path);
   if (average) average->load_state_dict(stored_average, path);
