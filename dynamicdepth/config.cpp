@@ -95,6 +95,7 @@ const std::map<std::string, Field>& schema() {
       {"lr", field(&Config::lr)},
       {"epochs", field(&Config::epochs)},
       {"max_steps", field(&Config::max_steps)},
+      {"lr_schedule", field(&Config::lr_schedule)},
       {"lr_step_epochs", field(&Config::lr_step_epochs)},
       {"lr_step_steps", field(&Config::lr_step_steps)},
       {"lr_gamma", field(&Config::lr_gamma)},
@@ -188,6 +189,14 @@ Config resume_config(const Config& stored, const Config& requested, const std::s
              " (a resume may change only max_steps, epochs, log_every, val_every, val_samples, "
              "checkpoint_every, num_workers and out_dir)");
   }
+  // The cosine's rate depends on the run's length, so a longer or shorter run would put the steps
+  // left on another curve than the one the steps taken followed.
+  const bool length_changes = stored.max_steps != requested.max_steps ||
+                              (stored.max_steps == 0 && stored.epochs != requested.epochs);
+  DD_CHECK(stored.lr_schedule != "cosine" || !length_changes, checkpoint,
+           ": the run's cosine learning-rate schedule spans its ", stored.max_steps, " max_steps (",
+           stored.epochs, " epochs when 0); a resume with ", requested.max_steps, " (",
+           requested.epochs, ") would change the rate of the steps left");
   validate(requested);
   return requested;
 }
@@ -248,6 +257,12 @@ void validate(const Config& c) {
   DD_CHECK(c.max_steps >= 0, "config: 'max_steps' must be >= 0, got ", c.max_steps);
   DD_CHECK(c.lr_step_epochs >= 1, "config: 'lr_step_epochs' must be >= 1, got ", c.lr_step_epochs);
   DD_CHECK(c.lr_step_steps >= 0, "config: 'lr_step_steps' must be >= 0, got ", c.lr_step_steps);
+  DD_CHECK(c.lr_schedule == "step" || c.lr_schedule == "cosine",
+           "config: 'lr_schedule' must be step or cosine, got '", c.lr_schedule, "'");
+  // A step count the cosine would ignore is more likely a config written for the other schedule.
+  DD_CHECK(c.lr_schedule != "cosine" || c.lr_step_steps == 0, "config: 'lr_step_steps' is ",
+           c.lr_step_steps,
+           ", but the cosine schedule spans the whole run and takes no step: set it to 0");
   DD_CHECK(c.ema_decay >= 0 && c.ema_decay < 1, "config: 'ema_decay' must be in [0, 1), got ",
            c.ema_decay);
   DD_CHECK(c.lr_warmup_steps >= 0, "config: 'lr_warmup_steps' must be >= 0, got ",

@@ -88,6 +88,10 @@ struct Config {
   double lr = 1e-4;
   int64_t epochs = 20;
   int64_t max_steps = 0;  // 0 = epochs decide
+  // "step": METHOD.md's StepLR, lr * lr_gamma^(epoch / lr_step_epochs), or by optimiser steps
+  // when lr_step_steps > 0. "cosine" (not in METHOD.md; measured in METHOD_NOTES): half a cosine
+  // over the run's steps from lr down to lr * lr_gamma (nn::cosine_annealing_lr).
+  std::string lr_schedule = "step";
   int64_t lr_step_epochs = 15;
   int64_t lr_step_steps = 0;  // > 0: StepLR counts optimiser steps instead of epochs
   double lr_gamma = 0.1;

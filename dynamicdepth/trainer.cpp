@@ -239,7 +239,7 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
              position_.step, " but this config ends it at step ", total_steps_,
              " ('max_steps', or 'epochs' when max_steps is 0): a resume can only end at or after "
              "the step it starts from");
-    if (config_.lr_step_steps == 0) scheduler_->set_epoch(position_.epoch);
+    if (steps_by_epoch()) scheduler_->set_epoch(position_.epoch);
     if (position_.frozen) model_->freeze_prior_and_pose(true);
     continue_log(options_.resume, config_.out_dir, position_.step);
   }
@@ -391,10 +391,13 @@ TrainSummary Trainer::run() {
       times.lap(StepTimes::Data);
       const Phase phase = phase_for(position_.step);
       apply_phase(phase);
-      // Step k (from 0) runs at base_lr * gamma^(k / lr_step_steps), as torch's StepLR stepped
-      // once per iteration.
+      // Step k (from 0) runs at the cosine's rate of step k, or at base_lr * gamma^(k /
+      // lr_step_steps), as torch's StepLR stepped once per iteration.
       const int64_t warmup = config_.lr_warmup_steps;
-      if (config_.lr_step_steps > 0) {
+      if (config_.lr_schedule == "cosine") {
+        adam_->set_lr(nn::cosine_annealing_lr(config_.lr, config_.lr * config_.lr_gamma,
+                                              position_.step, total_steps_));
+      } else if (config_.lr_step_steps > 0) {
         scheduler_->set_epoch(position_.step);
       } else if (warmup > 0 && position_.step <= warmup) {
         // The per-epoch schedule keeps the last step's rate: start the ramp's factor from the
@@ -501,7 +504,7 @@ TrainSummary Trainer::run() {
     if (position_.step >= total_steps_ && position_.batch < loader.batches_per_epoch()) break;
     position_.epoch++;
     position_.batch = 0;
-    if (config_.lr_step_steps == 0) scheduler_->step();
+    if (steps_by_epoch()) scheduler_->step();
   }
   profile::set_enabled(false);  // a step left at the end of the data had it on
   if (bar) bar->finish();

@@ -67,6 +67,10 @@ class Trainer {
 
  private:
   Phase phase_for(int64_t step) const;
+  // The step schedule counting epochs (lr_step_steps 0): its StepLR moves at each epoch's end.
+  bool steps_by_epoch() const {
+    return config_.lr_schedule == "step" && config_.lr_step_steps == 0;
+  }
   void apply_phase(Phase phase);
   double validate(int64_t step);
   void write_curves() const;

@@ -101,4 +101,12 @@ void StepLR::set_epoch(int64_t epoch) {
   optimizer_.set_lr(base_lr_ * std::pow(gamma_, static_cast<double>(epoch_ / step_size_)));
 }
 
+double cosine_annealing_lr(double base_lr, double min_lr, int64_t step, int64_t total_steps) {
+  DD_CHECK(total_steps > 0, "cosine_annealing_lr: total_steps must be > 0, got ", total_steps);
+  DD_CHECK(step >= 0 && step <= total_steps, "cosine_annealing_lr: step ", step,
+           " is outside the run's 0..", total_steps);
+  const double progress = static_cast<double>(step) / static_cast<double>(total_steps);
+  return min_lr + (base_lr - min_lr) * 0.5 * (1.0 + std::cos(M_PI * progress));
+}
+
 }  // namespace dd::nn

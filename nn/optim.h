@@ -60,4 +60,10 @@ class StepLR {
   int64_t epoch_ = 0;
 };
 
+// torch.optim.lr_scheduler.CosineAnnealingLR's closed form: the rate of step k (from 0) of a run
+// of total_steps falls along half a cosine from base_lr at k = 0 to min_lr at k = total_steps,
+//   lr = min_lr + (base_lr - min_lr) * (1 + cos(pi * k / total_steps)) / 2.
+// A function of the step alone, so a resumed run follows it exactly.
+double cosine_annealing_lr(double base_lr, double min_lr, int64_t step, int64_t total_steps);
+
 }  // namespace dd::nn

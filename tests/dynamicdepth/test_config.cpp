@@ -83,6 +83,25 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
                     Catch::Contains("'max_steps' is too large, got 18446744073709551615"));
 }
 
+TEST_CASE("a resume may not change the length of a cosine schedule", "[config]") {
+  Config stored;
+  stored.max_steps = 1800;
+  apply_overrides(stored, {"lr_schedule=cosine"});
+  Config longer = stored;
+  apply_overrides(longer, {"max_steps=4000"});
+  // Step 1000 of 1800 runs at 1e-5 + 9e-5 * (1 + cos(pi * 1000 / 1800)) / 2 = 4.9e-5, of 4000 at
+  // 8.6e-5: the steps left would follow another curve than the run's.
+  CHECK_THROWS_WITH(resume_config(stored, longer, "run/checkpoint.safetensors"),
+                    Catch::Contains("run/checkpoint.safetensors: the run's cosine learning-rate "
+                                    "schedule spans its 1800 max_steps") &&
+                        Catch::Contains("a resume with 4000 (20) would change the rate"));
+  Config cadence = stored;
+  apply_overrides(cadence, {"val_every=100"});
+  CHECK(resume_config(stored, cadence, "ck").val_every == 100);
+  CHECK_THROWS_WITH(apply_overrides(stored, {"lr_schedule=linear"}),
+                    Catch::Contains("'lr_schedule' must be step or cosine, got 'linear'"));
+}
+
 TEST_CASE("a resume may lengthen the schedule but not change the training", "[config]") {
   Config stored;
   stored.max_steps = 1800;

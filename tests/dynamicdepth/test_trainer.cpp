@@ -93,6 +93,16 @@ std::vector<double> logged_lrs(const std::string& out_dir) {
   return lrs;
 }
 
+// How many values differ between two models' state dicts of the same names and shapes.
+int64_t differing_values(const nn::StateDict& wa, const nn::StateDict& wb) {
+  int64_t differing = 0;
+  for (const auto& [name, t] : wa) {
+    const auto va = t.to_vector(), vb = wb.at(name).to_vector();
+    for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
+  }
+  return differing;
+}
+
 }  // namespace
 
 TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[trainer]") {
@@ -112,12 +122,7 @@ TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[train
 
   const nn::StateDict wa = straight.model().state_dict(), wb = second.model().state_dict();
   REQUIRE(wa.size() == wb.size());
-  int64_t differing = 0;
-  for (const auto& [name, t] : wa) {
-    const auto va = t.to_vector(), vb = wb.at(name).to_vector();
-    for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
-  }
-  CHECK(differing == 0);  // bit for bit, bins and BatchNorm statistics included
+  CHECK(differing_values(wa, wb) == 0);  // bit for bit, bins and BatchNorm statistics included
   CHECK(fs::exists(a + "/log.jsonl"));
   CHECK(fs::exists(a + "/loss_curves.png"));
 }
@@ -221,13 +226,39 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
   first.run();
   Trainer second(c, TrainOptions{b + "/checkpoint.safetensors", 0, true, {}});
   second.run();
-  const nn::StateDict wa = straight.model().state_dict(), wb = second.model().state_dict();
-  int64_t differing = 0;
-  for (const auto& [name, t] : wa) {
-    const auto va = t.to_vector(), vb = wb.at(name).to_vector();
-    for (size_t i = 0; i < va.size(); ++i) differing += va[i] != vb[i];
-  }
-  CHECK(differing == 0);
+  CHECK(differing_values(straight.model().state_dict(), second.model().state_dict()) == 0);
+}
+
+TEST_CASE("lr_schedule cosine anneals by optimiser steps, also across a resume", "[trainer]") {
+  const std::string a = (fs::temp_directory_path() / "dd_train_cosine_a").string();
+  const std::string b = (fs::temp_directory_path() / "dd_train_cosine_b").string();
+  fs::remove_all(a);
+  fs::remove_all(b);
+  Config c = tiny_config(a);
+  c.lr = 1e-4;
+  c.lr_schedule = "cosine";
+  c.lr_gamma = 0.1;
+  Trainer straight(c, TrainOptions{"", 0, true, {}});
+  straight.run();
+  // Four steps from 1e-4 towards 1e-5: step k at 1e-5 + 9e-5 * (1 + cos(pi k / 4)) / 2, i.e.
+  // 1e-4, 1e-5 + 4.5e-5 * (1 + 1 / sqrt(2)) = 8.68e-5, 5.5e-5, 2.32e-5; the log line of step
+  // k + 1 shows step k's lr.
+  const std::vector<double> lrs = logged_lrs(a);
+  REQUIRE(lrs.size() == 4);
+  CHECK(lrs[0] == Approx(1e-4));
+  CHECK(lrs[1] == Approx(1e-5 + 4.5e-5 * (1 + 1 / std::sqrt(2.0))));
+  CHECK(lrs[2] == Approx(5.5e-5));
+  CHECK(lrs[3] == Approx(1e-5 + 4.5e-5 * (1 - 1 / std::sqrt(2.0))));
+
+  c.out_dir = b;
+  Trainer first(c, TrainOptions{"", 2, true, {}});
+  first.run();
+  Trainer second(c, TrainOptions{b + "/checkpoint.safetensors", 0, true, {}});
+  second.run();
+  CHECK(differing_values(straight.model().state_dict(), second.model().state_dict()) == 0);
+
+  c.lr_step_steps = 3;
+  CHECK_THROWS_WITH(validate(c), Catch::Contains("'lr_step_steps' is 3, but the cosine schedule"));
 }
 
 TEST_CASE("trainer ramps the learning rate over lr_warmup_steps, then follows the schedule",

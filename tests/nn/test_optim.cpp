@@ -54,3 +54,15 @@ TEST_CASE("StepLR divides the rate by 1/gamma every step_size epochs", "[optim]"
   sched.set_epoch(31);
   CHECK(adam.lr() == Approx(1e-6f));  // 31 / 15 = 2 decays
 }
+
+TEST_CASE("cosine_annealing_lr falls along half a cosine from the base rate to the floor",
+          "[optim]") {
+  // lr = 1e-5 + 9e-5 * (1 + cos(pi k / 8)) / 2: k = 0 gives the base, k = 4 the midpoint
+  // (cos(pi / 2) = 0), k = 8 the floor, and k = 2 1e-5 + 4.5e-5 * (1 + 1 / sqrt(2)).
+  CHECK(cosine_annealing_lr(1e-4, 1e-5, 0, 8) == Approx(1e-4));
+  CHECK(cosine_annealing_lr(1e-4, 1e-5, 2, 8) == Approx(1e-5 + 4.5e-5 * (1 + 1 / std::sqrt(2.0))));
+  CHECK(cosine_annealing_lr(1e-4, 1e-5, 4, 8) == Approx(5.5e-5));
+  CHECK(cosine_annealing_lr(1e-4, 1e-5, 8, 8) == Approx(1e-5));
+  CHECK_THROWS_WITH(cosine_annealing_lr(1e-4, 1e-5, 9, 8),
+                    Catch::Contains("step 9 is outside the run's 0..8"));
+}
