@@ -31,12 +31,17 @@ Tensor per_sample(const Tensor& flags) {
   return flags.reshape({flags.size(0), 1, 1, 1});
 }
 
+// 1 - x, elementwise: the complement of a 0/1 mask or of per-sample flags.
+Tensor one_minus(const Tensor& x) {
+  return sub(Tensor::ones(x.shape()), x);
+}
+
 // The identity where `zero` is set, else T ([B, 4, 4]).
 Tensor zero_poses_to_identity(const Tensor& T, const Tensor& zero) {
-  const Tensor keep = sub(Tensor::ones({T.size(0), 1, 1}), zero.reshape({T.size(0), 1, 1}));
+  const Tensor keep = one_minus(zero.reshape({T.size(0), 1, 1}));
   const Tensor eye = Tensor::zeros({1, 4, 4});
   for (int i = 0; i < 4; ++i) eye.data()[i * 5] = 1.f;
-  return add(mul(T, keep), mul(eye, sub(Tensor::ones({T.size(0), 1, 1}), keep)));
+  return add(mul(T, keep), mul(eye, one_minus(keep)));
 }
 
 // The loss terms of scales 1, 2, 3, which the log leaves out (scale 0 stands for them there) but
@@ -221,7 +226,7 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
                      .image;
       }
       const Tensor stat = per_sample(batch.static_camera);
-      lookup = add(mul(A_t, stat), mul(lookup, sub(Tensor::ones(stat.shape()), stat)));
+      lookup = add(mul(A_t, stat), mul(lookup, one_minus(stat)));
     }
     std::vector<bool> use_cv(batch.size);
     for (int64_t b = 0; b < batch.size; ++b) use_cv[b] = batch.zero_pose.data()[b] == 0.f;
@@ -232,7 +237,7 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
 
     // Samples with a cost-volume augmentation drop the terms that depend on the cost volume.
     const Tensor augmented = per_sample(maximum(batch.static_camera, batch.zero_pose));
-    const Tensor not_augmented = sub(Tensor::ones(augmented.shape()), augmented);
+    const Tensor not_augmented = one_minus(augmented);
     Tensor cv_depth_full, confidence_full;
     {
       NoGradGuard no_grad;
@@ -283,8 +288,7 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
         // With DOMD the cost volume on S_t is matched against I^d, which D^pr painted, so its
         // argmin agrees with D^pr there by construction and ManyDepth's check never finds those
         // pixels unreliable; consistency_on_dynamic counts them as unreliable.
-        if (c.consistency_on_dynamic)
-          consistent = mul(consistent, sub(Tensor::ones(S_t.shape()), S_t));
+        if (c.consistency_on_dynamic) consistent = mul(consistent, one_minus(S_t));
         reliable = mul(consistent, not_augmented);
         if (c.multi_reprojection == "reliable") where_reliable = reliable;
         if (c.multi_reprojection == "consistent") where_reliable = maximum(consistent, augmented);
