@@ -89,8 +89,8 @@ TEST_CASE("a resume may not change the length of a cosine schedule", "[config]")
   apply_overrides(stored, {"lr_schedule=cosine"});
   Config longer = stored;
   apply_overrides(longer, {"max_steps=4000"});
-  // Step 1000 of 1800 runs at 1e-5 + 9e-5 * (1 + cos(pi * 1000 / 1800)) / 2 = 4.9e-5, of 4000 at
-  // 8.6e-5: the steps left would follow another curve than the run's.
+  // Step 1000 of 1800 runs at 1e-5 + 9e-5 * (1 + cos(pi * 1000 / 1800)) / 2 = 4.7e-5, of 4000 at
+  // 8.7e-5: the steps left would follow another curve than the run's.
   CHECK_THROWS_WITH(resume_config(stored, longer, "run/checkpoint.safetensors"),
                     Catch::Contains("run/checkpoint.safetensors: the run's cosine learning-rate "
                                     "schedule spans its 1800 max_steps") &&
