@@ -103,6 +103,15 @@ int64_t differing_values(const nn::StateDict& wa, const nn::StateDict& wb) {
   return differing;
 }
 
+// The weights at the end of c's run when it stops after 2 steps in `dir` and resumes from there.
+nn::StateDict weights_resumed_at_step_2(Config c, const std::string& dir) {
+  c.out_dir = dir;
+  Trainer(c, TrainOptions{"", 2, true, {}}).run();
+  Trainer second(c, TrainOptions{dir + "/checkpoint.safetensors", 0, true, {}});
+  second.run();
+  return second.model().state_dict();
+}
+
 }  // namespace
 
 TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[trainer]") {
@@ -221,12 +230,7 @@ TEST_CASE("lr_step_steps decays the learning rate by optimiser steps, also acros
   CHECK(lrs[2] == Approx(1e-4));
   CHECK(lrs[3] == Approx(0.5e-4));
 
-  c.out_dir = b;
-  Trainer first(c, TrainOptions{"", 2, true, {}});
-  first.run();
-  Trainer second(c, TrainOptions{b + "/checkpoint.safetensors", 0, true, {}});
-  second.run();
-  CHECK(differing_values(straight.model().state_dict(), second.model().state_dict()) == 0);
+  CHECK(differing_values(straight.model().state_dict(), weights_resumed_at_step_2(c, b)) == 0);
 }
 
 TEST_CASE("lr_schedule cosine anneals by optimiser steps, also across a resume", "[trainer]") {
@@ -250,12 +254,7 @@ TEST_CASE("lr_schedule cosine anneals by optimiser steps, also across a resume",
   CHECK(lrs[2] == Approx(5.5e-5));
   CHECK(lrs[3] == Approx(1e-5 + 4.5e-5 * (1 - 1 / std::sqrt(2.0))));
 
-  c.out_dir = b;
-  Trainer first(c, TrainOptions{"", 2, true, {}});
-  first.run();
-  Trainer second(c, TrainOptions{b + "/checkpoint.safetensors", 0, true, {}});
-  second.run();
-  CHECK(differing_values(straight.model().state_dict(), second.model().state_dict()) == 0);
+  CHECK(differing_values(straight.model().state_dict(), weights_resumed_at_step_2(c, b)) == 0);
 
   c.lr_step_steps = 3;
   CHECK_THROWS_WITH(validate(c), Catch::Contains("'lr_step_steps' is 3, but the cosine schedule"));
