@@ -9,6 +9,7 @@
 //   losses     per scale: L_or (Eq. 9, S1) on the DOMD sources, L_c (Eq. 5-6) into D^pr,
 //              ManyDepth's consistency term into D_t, smoothness (Eq. 10); the depth prior's own
 //              automasked loss on the plain sources; L = sum of the per-net totals (Eq. 11).
+// The losses are step_losses (step_losses.h); training_step runs the networks and DOMD for them.
 // Every Table 3 switch of Config changes exactly the step it names.
 #pragma once
 
@@ -20,19 +21,9 @@
 #include "dynamicdepth/data/sample.h"
 #include "dynamicdepth/domd.h"
 #include "dynamicdepth/networks.h"
+#include "dynamicdepth/step_losses.h"
 
 namespace dd::dynamicdepth {
-
-// What a step trains (METHOD.md section 7): everything, the depth prior and pose net alone (the
-// first phase without joint training), or the multi-frame net with the others frozen.
-enum class Phase { Joint, PriorOnly, MultiFrame };
-
-struct StepResult {
-  std::vector<std::pair<std::string, Tensor>> terms;  // named scalar terms, for logs and checks
-  std::vector<std::pair<std::string, Tensor>> coarse_terms;  // scales 1-3: for checks only
-  Tensor total;                                              // what backward() starts from
-  Tensor depth_prior, depth;                                 // [B, 1, H, W] at scale 0, detached
-};
 
 struct Prediction {
   Tensor depth_prior;               // D^pr [B, 1, H, W]
