@@ -197,6 +197,14 @@ Config resume_config(const Config& stored, const Config& requested, const std::s
            ": the run's cosine learning-rate schedule spans its ", stored.max_steps, " max_steps (",
            stored.epochs, " epochs when 0); a resume with ", requested.max_steps, " (",
            requested.epochs, ") would change the rate of the steps left");
+  // Without joint training and without freeze_after_steps, the depth prior hands over to the
+  // multi-frame net at half the run: another length would move that switch past steps taken.
+  DD_CHECK(stored.joint_training || stored.freeze_after_steps > 0 || !length_changes, checkpoint,
+           ": without joint training the run switches from the depth prior to the multi-frame net "
+           "at half its ",
+           stored.max_steps, " max_steps (", stored.epochs, " epochs when 0); a resume with ",
+           requested.max_steps, " (", requested.epochs,
+           ") would move the switch (freeze_after_steps, set when a run starts, fixes it)");
   validate(requested);
   return requested;
 }

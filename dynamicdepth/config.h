@@ -38,8 +38,10 @@ struct Config {
   // and matters more to how training starts (docs/METHOD_NOTES.md, session 6).
   int64_t pose_width = 64;
   int64_t num_depth_bins = 96;
-  double min_depth = 0.1, max_depth = 100.0;         // disparity-to-depth range
-  double min_depth_bin = 0.1, max_depth_bin = 20.0;  // initial cost-volume bounds (adapted)
+  double min_depth = 0.1, max_depth = 100.0;  // disparity-to-depth range
+  // The cost-volume bounds a run from random weights starts with (then adapted; a run with
+  // init_from or --resume starts from the bounds saved with the weights).
+  double min_depth_bin = 0.1, max_depth_bin = 20.0;
   // Spacing of the hypotheses: "linear" in depth (METHOD.md) or "inverse" (even in disparity,
   // ManyDepth's depth_binning option; finer near the camera).
   std::string depth_binning = "linear";

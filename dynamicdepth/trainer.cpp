@@ -1,6 +1,7 @@
 #include "dynamicdepth/trainer.h"
 
 #include <omp.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
@@ -30,8 +31,15 @@ namespace dd::dynamicdepth {
 namespace {
 
 std::atomic<bool> g_interrupted{false};
+// The first Ctrl-C stops the run after its step, with a checkpoint; the handler then gives way
+// to the default one, so that a second Ctrl-C ends the program at once (checkpoints are written
+// to a temporary file and renamed, so one cut short leaves the last one whole).
 extern "C" void on_sigint(int) {
   g_interrupted = true;
+  static const char kSaid[] =
+      "\n[train] Ctrl-C: stopping after this step with a checkpoint; Ctrl-C again quits now\n";
+  [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, kSaid, sizeof kSaid - 1);
+  std::signal(SIGINT, SIG_DFL);
 }
 
 // Installs the Ctrl-C handler for the lifetime of a run and restores the previous one after.
@@ -181,6 +189,16 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   // checkpoint's own folder or move to a folder without one.
   const bool resumes_in_place =
       !options_.resume.empty() && same_folder(checkpoint_folder(options_.resume), config_.out_dir);
+  if (resumes_in_place) {
+    // In place means from the folder's own checkpoint: resuming there from another file (a copy
+    // of an earlier step) would cut the log back to that step and write over the later state.
+    const fs::path own = fs::path(config_.out_dir) / "checkpoint.safetensors";
+    DD_CHECK(!fs::exists(own) || fs::equivalent(own, options_.resume), options_.resume,
+             ": resuming it in its folder would write over the run's own checkpoint ", own.string(),
+             " and cut its log back; resume it into another folder with --set "
+             "out_dir=DIR, or resume ",
+             own.string());
+  }
   if (!resumes_in_place && holds_a_run(config_.out_dir)) {
     const fs::path ck = fs::path(config_.out_dir) / "checkpoint.safetensors";
     DD_CHECK(!fs::exists(ck), config_.out_dir, ": already holds a run; continue it with --resume ",
@@ -216,10 +234,10 @@ Trainer::Trainer(const Config& config, const TrainOptions& options)
   const int64_t per_epoch = train_set_->size() / config_.batch_size;
   total_steps_ = config_.max_steps > 0 ? config_.max_steps : config_.epochs * per_epoch;
   if (!config_.init_from.empty() && options_.resume.empty()) {
+    // The adaptive bins come with the weights (METHOD.md section 3): the depth scale of a
+    // self-supervised model is the weights' own, on whatever data it goes on training, so
+    // min_depth_bin / max_depth_bin start only a run from random weights.
     load_model_weights(config_.init_from, *model_);
-    // The adaptive bins come from the data the weights were trained on; keep the config's own.
-    model_->matching->encoder->min_depth_bin.data()[0] = float(config_.min_depth_bin);
-    model_->matching->encoder->max_depth_bin.data()[0] = float(config_.max_depth_bin);
   }
   if (!config_.pretrained.empty() && options_.resume.empty() && config_.init_from.empty()) {
     const nn::StateDict imagenet = nn::load_safetensors(config_.pretrained);

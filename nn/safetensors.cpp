@@ -64,6 +64,8 @@ StateDict parse_safetensors(const std::string& bytes, const std::string& source,
     const std::string& name = it.key();
     const nlohmann::json& entry = it.value();
     if (name == "__metadata__") {
+      DD_CHECK(entry.is_object(), source,
+               ": bad safetensors header: __metadata__ is not a JSON object of strings");
       if (metadata != nullptr) {
         for (auto m = entry.begin(); m != entry.end(); ++m) {
           (*metadata)[m.key()] =

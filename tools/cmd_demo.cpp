@@ -35,21 +35,31 @@ namespace {
 namespace fs = std::filesystem;
 using namespace dd::dynamicdepth;
 
+// The first of DIR.previous, DIR.previous-2, DIR.previous-3, ... that does not exist.
+std::string free_previous_name(const std::string& dir) {
+  std::string name = dir + ".previous";
+  for (int n = 2; fs::exists(name); ++n) name = dir + ".previous-" + std::to_string(n);
+  return name;
+}
+
 // Trains `config` into config.out_dir, resuming the checkpoint of an earlier run of the same
-// config (which may have finished: then nothing is trained).
-TrainSummary train_or_resume(const Config& config, const char* what) {
+// config (which may have finished: then nothing is trained) unless `start_over` says that run
+// started from weights that have since been retrained.
+TrainSummary train_or_resume(const Config& config, const char* what, bool start_over = false) {
   const std::string ck = config.out_dir + "/checkpoint.safetensors";
   TrainOptions options;
-  if (fs::exists(ck) && config_to_json(checkpoint_config(ck)) == config_to_json(config)) {
+  const bool same_config =
+      fs::exists(ck) && config_to_json(checkpoint_config(ck)) == config_to_json(config);
+  if (same_config && !start_over) {
     options.resume = ck;
   } else if (fs::exists(config.out_dir)) {
-    // A run of another config (or one that died before its first checkpoint): kept, one
-    // generation back, rather than written over.
-    const std::string previous = config.out_dir + ".previous";
-    fs::remove_all(previous);
+    // A run of another config, of older starting weights, or one that died before its first
+    // checkpoint: kept under a name of its own rather than written over.
+    const std::string previous = free_previous_name(config.out_dir);
     fs::rename(config.out_dir, previous);
-    std::printf("[demo] %s: the earlier run in %s had another config; moved to %s\n", what,
-                config.out_dir.c_str(), previous.c_str());
+    std::printf("[demo] %s: the earlier run in %s %s; moved to %s\n", what, config.out_dir.c_str(),
+                same_config ? "started from weights trained again since" : "had another config",
+                previous.c_str());
   }
   std::printf("[demo] %s: %s\n", what, options.resume.empty() ? "training" : "resuming");
   Trainer trainer(config, options);
@@ -172,7 +182,10 @@ Command add_demo(CLI::App& app) {
     Config config = load_config(a->config);
     std::printf("[demo] training config %s: %lld steps (%s kernels)\n", a->config.c_str(),
                 static_cast<long long>(config.max_steps), simd::instruction_set());
-    config.data_path = a->data;
+    // ./data/synth and data/synth are one data set, not two configs.
+    fs::path data_path = fs::path(a->data).lexically_normal();
+    if (!data_path.has_filename()) data_path = data_path.parent_path();  // data/synth/
+    config.data_path = data_path.string();
     config.out_dir = a->out + "/train";
     const std::string checkpoint = config.out_dir + "/checkpoint.safetensors";
     const Config kc = kitti_fit_config(*a, config, checkpoint);
@@ -219,7 +232,10 @@ Command add_demo(CLI::App& app) {
     const auto synth_rows = standard_rows(se.final_depth, se.prior, se.baseline);
 
     // 4. The real KITTI frames (copied in step 0), fitted without their depth.
-    const TrainSummary kitti_run = train_or_resume(kc, "KITTI fitting (no depth used)");
+    // A fit of the same config is of the synthetic weights only if those were not trained
+    // again since: after training here, fit afresh.
+    const TrainSummary kitti_run =
+        train_or_resume(kc, "KITTI fitting (no depth used)", synth_run.steps > 0);
     if (kitti_run.interrupted) return 130;
     if (kitti_run.steps == 0) reused.push_back("the finished KITTI fit in " + kc.out_dir);
     DynamicDepthModel kmodel(kc, gen);

@@ -3,9 +3,11 @@
 // (coloured point cloud) and NAME_panel.png (I_{t-1}, I^d_{t-1}, D^pr, D_t, and the error map when
 // ground truth is given). Masks are optional; without them DOMD is skipped (said once).
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -26,6 +28,43 @@ namespace dd::tools {
 namespace {
 
 namespace fs = std::filesystem;
+
+// Whether a file name ends in an image extension infer reads, in any case (.png, .JPG, ...).
+bool is_frame_file(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg";
+}
+
+// File names in the order of the frames they number: runs of digits compare as numbers, so
+// frame9 comes before frame10 (a plain string order would pair frame10 with frame1).
+bool frame_order(const std::string& a, const std::string& b) {
+  size_t i = 0, j = 0;
+  while (i < a.size() && j < b.size()) {
+    if (std::isdigit(static_cast<unsigned char>(a[i])) &&
+        std::isdigit(static_cast<unsigned char>(b[j]))) {
+      size_t ie = i, je = j;
+      while (ie < a.size() && std::isdigit(static_cast<unsigned char>(a[ie]))) ++ie;
+      while (je < b.size() && std::isdigit(static_cast<unsigned char>(b[je]))) ++je;
+      // Leading zeros aside, a longer run of digits is the larger number.
+      size_t is = i, js = j;
+      while (is + 1 < ie && a[is] == '0') ++is;
+      while (js + 1 < je && b[js] == '0') ++js;
+      const std::string na = a.substr(is, ie - is), nb = b.substr(js, je - js);
+      if (na.size() != nb.size()) return na.size() < nb.size();
+      if (na != nb) return na < nb;
+      i = ie;
+      j = je;
+    } else {
+      if (a[i] != b[j]) return a[i] < b[j];
+      ++i;
+      ++j;
+    }
+  }
+  if ((a.size() - i) != (b.size() - j)) return a.size() - i < b.size() - j;
+  return a < b;  // equal up to leading zeros: any fixed order
+}
 
 // Normalised intrinsics from a JSON file: either a 3x3 matrix of normalised values (ManyDepth's
 // test_sequence_intrinsics.json) or {"fx", "cx", "fy", "cy"}. Normalised means divided by the
@@ -138,11 +177,18 @@ Command add_infer(CLI::App& app) {
     if (!a->folder.empty()) {
       DD_CHECK(fs::is_directory(a->folder), a->folder, ": not a folder");
       for (const auto& e : fs::directory_iterator(a->folder)) {
-        const std::string ext = e.path().extension().string();
-        if (ext == ".png" || ext == ".jpg" || ext == ".jpeg") paths.push_back(e.path().string());
+        if (is_frame_file(e.path())) paths.push_back(e.path().string());
       }
-      std::sort(paths.begin(), paths.end());
+      std::sort(paths.begin(), paths.end(), frame_order);
       DD_CHECK(paths.size() >= 2, a->folder, ": needs at least two frames, found ", paths.size());
+      // The outputs are named by the frame's stem: two frames of one stem would write over each
+      // other, and which of them is the other's neighbour is anyone's guess.
+      std::map<std::string, std::string> by_stem;
+      for (const std::string& p : paths) {
+        const auto [it, fresh] = by_stem.emplace(fs::path(p).stem().string(), p);
+        DD_CHECK(fresh, a->folder, ": two frames named ", it->first, " (", it->second, " and ", p,
+                 "); keep one of them");
+      }
     }
     cv::VideoCapture video;
     if (!a->video.empty()) {

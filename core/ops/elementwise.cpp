@@ -206,6 +206,8 @@ Tensor pow(const Tensor& a, float e) {
   const profile::Scope profile_scope("pow");
   Tensor out = with_power(e, [&](auto power) { return unary_map(a, power); });
   record("pow", out, {a}, [a = a.detach(), e](const Tensor& g, const Needs&) {
+    // x^0 is constant: its gradient is 0 everywhere, also where x^-1 is not finite (0, +-inf).
+    if (e == 0.f) return Grads{Tensor::zeros(a.shape())};
     // d(x^e)/dx = e x^(e-1), one fused map
     return Grads{with_power(e - 1.f, [&](auto power) {
       return binary_map(

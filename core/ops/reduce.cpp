@@ -39,7 +39,8 @@ RowLayout to_rows(const Tensor& a, const Shape& dims) {
       cols *= a.shape()[d];
     }
   }
-  const int64_t rows = cols == 0 ? 0 : a.numel() / std::max<int64_t>(cols, 1);
+  int64_t rows = 1;  // the kept dims' product, also when a reduced dim is empty
+  for (int64_t n : kept_shape) rows *= n;
   Tensor r = a.detach().permute(perm).contiguous().reshape({rows, cols});
   return {r, kept_shape, keep_shape};
 }
@@ -62,7 +63,7 @@ Tensor row_sums(const Tensor& rows, double scale) {
   Tensor out = Tensor::empty({R});
   const float* x = rows.data();
   float* o = out.data();
-  if (R >= 2 || C < 65536) {
+  if (R != 1 || C < 65536) {  // R == 0 too: nothing to read or write
 #pragma omp parallel for schedule(static) if (R * C >= 65536 && R >= 2)
     for (int64_t r = 0; r < R; ++r) {
       double acc = 0.0;

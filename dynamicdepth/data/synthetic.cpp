@@ -1,5 +1,6 @@
 #include "dynamicdepth/data/synthetic.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -77,6 +78,8 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
       bad("no split \"" + o.split + "\" (has " + (have.empty() ? "none" : have) + ")");
     }
     for (const json& n : m["split"][o.split]) {
+      if (!n.is_string())
+        bad("split \"" + o.split + "\" must list sequence names, got " + n.dump());
       const std::string name = n.get<std::string>();
       if (!frames_of.count(name))
         bad("split \"" + o.split + "\" names " + name + ", not in sequences");
@@ -89,8 +92,13 @@ SyntheticDataset::SyntheticDataset(const SyntheticOptions& o) : Dataset("synthet
   if (semantic) {
     options_.masks.format = MaskFormat::Labels;
     options_.masks.dynamic_ids = cityscapes_dynamic_label_ids();
-    if (m.contains("dynamic_label_ids") && m["dynamic_label_ids"].is_array()) {
-      options_.masks.dynamic_ids = m["dynamic_label_ids"].get<std::vector<int>>();
+    if (m.contains("dynamic_label_ids")) {
+      const json& ids = m["dynamic_label_ids"];
+      const bool integers =
+          ids.is_array() &&
+          std::all_of(ids.begin(), ids.end(), [](const json& v) { return v.is_number_integer(); });
+      if (!integers) bad("\"dynamic_label_ids\" must be a list of integers, got " + ids.dump());
+      options_.masks.dynamic_ids = ids.get<std::vector<int>>();
     }
   }
 

@@ -356,6 +356,28 @@ TEST_CASE("ddepth infer writes depth, 16-bit depth, a point cloud and a panel pe
   const std::string ply = dd_test::read_all(inf / "000001.ply");
   CHECK(ply.rfind("ply\n", 0) == 0);
   CHECK(ply.find("element vertex 4096\n") != std::string::npos);
+
+  // Frames numbered without leading zeros, one with an upper-case extension: in the order of
+  // their numbers (f9, f10, f11), so the first target is f10, paired with f9; a plain string
+  // order (f10, f11, f9) would make f11 and f9 the targets.
+  const fs::path numbered = t.dir.path() / "numbered";
+  fs::create_directories(numbered);
+  fs::copy_file(t.dir.path() / "synth/seq_004/rgb/000000.png", numbered / "f9.png");
+  fs::copy_file(t.dir.path() / "synth/seq_004/rgb/000001.png", numbered / "f10.png");
+  fs::copy_file(t.dir.path() / "synth/seq_004/rgb/000002.png", numbered / "f11.PNG");
+  const Run n = ddepth("infer --checkpoint run/checkpoint.safetensors --folder numbered --out num",
+                       t.dir.path());
+  INFO(n.output);
+  REQUIRE(n.status == 0);
+  CHECK(fs::exists(t.dir.path() / "num/f10_panel.png"));
+  CHECK(fs::exists(t.dir.path() / "num/f11_panel.png"));
+  CHECK_FALSE(fs::exists(t.dir.path() / "num/f9_panel.png"));
+  // Two frames of one name would write the same outputs: refused, both named.
+  fs::copy_file(t.dir.path() / "synth/seq_004/rgb/000003.png", numbered / "f9.jpg");
+  const Run twice = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --folder numbered --out num2", t.dir.path());
+  CHECK(twice.status != 0);
+  CHECK(says(twice, "numbered: two frames named f9"));
 }
 
 // bf16 applies to the layers where it pays (conv2d_bf16_pays): with encoder width 32 at 64x64 the
@@ -712,6 +734,19 @@ TEST_CASE("ddepth demo runs the whole job on a tiny set and writes metrics.json"
   REQUIRE(again.status == 0);
   CHECK(says(again, "had another config; moved to out/train.previous"));
   CHECK(dd_test::read_all(t.dir.path() / "out/train.previous/checkpoint.safetensors") == first);
+
+  // The synthetic training done again with the same config: the KITTI fit of the same config
+  // started from the weights before, so it is done again too, and the earlier one kept beside
+  // the generation before it.
+  fs::remove_all(t.dir.path() / "out/train");
+  const Run retrained = demo("tiny2.json");
+  INFO(retrained.output);
+  REQUIRE(retrained.status == 0);
+  CHECK(says(retrained,
+             "started from weights trained again since; moved to out/kitti_fit.previous-2"));
+  CHECK(fs::exists(t.dir.path() / "out/kitti_fit.previous"));
+  const auto m3 = nlohmann::json::parse(std::ifstream(t.dir.path() / "out/metrics.json"));
+  CHECK(m3["reused"].size() == 1);  // the data only
 }
 
 TEST_CASE("ddepth demo checks its inputs before it renders or trains", "[cli]") {

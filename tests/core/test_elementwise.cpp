@@ -37,6 +37,10 @@ TEST_CASE("pointwise values", "[elementwise]") {
   CHECK(pow(Tensor::full({1}, -3.f), 2.f).item() == 9.f);
   CHECK(pow(Tensor::full({1}, -3.f), 0.f).item() == 1.f);
   CHECK(div(Tensor::full({1}, 3.f), Tensor::full({1}, 4.f)).item() == 0.75f);
+  // x^0 is constant: its gradient is 0, also at x = 0 and infinity, where e x^(e-1) = 0 * inf.
+  Tensor at_kinks = Tensor::from_vector({0.f, 1.f, INFINITY}, {3}).set_requires_grad();
+  sum(pow(at_kinks, 0.f)).backward();
+  CHECK(at_kinks.grad().to_vector() == std::vector<float>{0, 0, 0});
 }
 
 TEST_CASE("binary ops: gradients with broadcasting", "[elementwise]") {

@@ -25,6 +25,14 @@ TEST_CASE("sum and mean over dims", "[reduce]") {
   check_gradients([](const std::vector<Tensor>& v) { return mean(v[0], {1}); }, {x});
   check_gradients([](const std::vector<Tensor>& v) { return mean(v[0]); }, {x});
   CHECK_THROWS_WITH(sum(t, {3}), Catch::Contains("sum: dim 3 is out of range"));
+  // Empty sets: a sum over no elements is 0 (as torch.sum), a mean over none is refused, and
+  // no kept rows give an empty result (also past the 65536 columns where one row is split
+  // between the threads).
+  CHECK(sum(Tensor::zeros({3, 0}), {1}).to_vector() == std::vector<float>{0, 0, 0});
+  CHECK(sum(Tensor::zeros({0})).item() == 0.f);
+  CHECK(sum(Tensor::zeros({0, 70000}), {1}).shape() == Shape{0});
+  CHECK_THROWS_WITH(mean(Tensor::zeros({3, 0}), {1}),
+                    Catch::Contains("mean: mean over an empty set of elements of shape [3, 0]"));
 }
 
 TEST_CASE("min, max, argmin, argmax over a dim", "[reduce]") {

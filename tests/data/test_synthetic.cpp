@@ -318,6 +318,18 @@ TEST_CASE("synthetic: bad layouts fail at open with the file named", "[synthetic
   o.split = "holdout";
   CHECK_THROWS_WITH(SyntheticDataset(o), "synthetic: manifest " + manifest +
                                              ": no split \"holdout\" (has test, train, val)");
+  // Wrong types inside a well-formed manifest: named, not a JSON library's type error.
+  const std::string base =
+      R"({"layout_version": 1, "width": 32, "height": 16, "sequences": [{"name": "seq_001", "frames": 4}], )";
+  o.split = "train";
+  dd_test::write_text(manifest, base + R"("split": {"train": [1]}})");
+  CHECK_THROWS_WITH(SyntheticDataset(o), "synthetic: manifest " + manifest +
+                                             ": split \"train\" must list sequence names, got 1");
+  dd_test::write_text(manifest,
+                      base + R"("split": {"train": ["seq_001"]}, "dynamic_label_ids": ["x"]})");
+  CHECK_THROWS_WITH(SyntheticDataset(o),
+                    "synthetic: manifest " + manifest +
+                        ": \"dynamic_label_ids\" must be a list of integers, got [\"x\"]");
   dd_test::write_text(manifest, "{\"layout_version\": 2}");
   CHECK_THROWS_WITH(SyntheticDataset(o),
                     "synthetic: manifest " + manifest + ": layout_version must be 1, got 2");

@@ -102,6 +102,28 @@ TEST_CASE("a resume may not change the length of a cosine schedule", "[config]")
                     Catch::Contains("'lr_schedule' must be step or cosine, got 'linear'"));
 }
 
+TEST_CASE("a resume may not move the switch of a run without joint training", "[config]") {
+  Config stored;
+  stored.max_steps = 1000;
+  apply_overrides(stored, {"joint_training=false"});
+  Config longer = stored;
+  apply_overrides(longer, {"max_steps=2000"});
+  // The switch is at step 500 of 1000 but 1000 of 2000: a checkpoint at step 600, already
+  // training the multi-frame net alone, would train the depth prior again for 400 steps.
+  CHECK_THROWS_WITH(resume_config(stored, longer, "run/checkpoint.safetensors"),
+                    Catch::Contains("run/checkpoint.safetensors: without joint training the run "
+                                    "switches from the depth prior to the multi-frame net at "
+                                    "half its 1000 max_steps") &&
+                        Catch::Contains("a resume with 2000 (20) would move the switch"));
+  // With the switch fixed by freeze_after_steps the length may change.
+  Config fixed = stored;
+  apply_overrides(fixed, {"freeze_after_steps=500"});
+  Config fixed_longer = fixed;
+  apply_overrides(fixed_longer, {"max_steps=2000"});
+  CHECK(resume_config(fixed, fixed_longer, "ck").max_steps == 2000);
+  // And a joint run's may (the test below).
+}
+
 TEST_CASE("a resume may lengthen the schedule but not change the training", "[config]") {
   Config stored;
   stored.max_steps = 1800;

@@ -136,6 +136,26 @@ TEST_CASE("a resumed run ends with the weights of an uninterrupted one", "[train
   CHECK(fs::exists(a + "/loss_curves.png"));
 }
 
+TEST_CASE("init_from starts from the depth bins saved with the weights, not the config's",
+          "[trainer]") {
+  const dd_test::TempDir first_dir, second_dir;
+  Config c = tiny_config(first_dir.path().string());
+  c.max_steps = 2;
+  Trainer first(c, TrainOptions{"", 0, true, {}});
+  first.run();
+  const float trained_min = first.model().matching->encoder->min_depth_bin.item();
+  const float trained_max = first.model().matching->encoder->max_depth_bin.item();
+  // Two updates at momentum 0.99 have moved the bounds off the config's 0.1 and 20.
+  REQUIRE(trained_max < 19.9f);
+  REQUIRE(trained_min != 0.1f);
+
+  Config d = tiny_config(second_dir.path().string());
+  d.init_from = (first_dir.path() / "checkpoint.safetensors").string();
+  Trainer second(d, TrainOptions{"", 0, true, {}});
+  CHECK(second.model().matching->encoder->min_depth_bin.item() == trained_min);
+  CHECK(second.model().matching->encoder->max_depth_bin.item() == trained_max);
+}
+
 TEST_CASE("a narrower model trains and its checkpoint rebuilds the same widths", "[trainer]") {
   const dd_test::TempDir dir;
   Config c = tiny_config(dir.path().string());
@@ -176,6 +196,31 @@ TEST_CASE("a resume that would end before the checkpoint's step is refused", "[t
   CHECK_THROWS_WITH(
       Trainer(c, TrainOptions{ck, 0, true, {}}),
       Catch::Contains(ck + ": the run is at step 2 but this config ends it at step 1"));
+}
+
+TEST_CASE("a resume in place from a copy of an earlier checkpoint is refused untouched",
+          "[trainer]") {
+  const dd_test::TempDir dir, elsewhere;
+  Config c = tiny_config(dir.path().string());
+  c.max_steps = 1;
+  Trainer(c, TrainOptions{"", 0, true, {}}).run();
+  const fs::path own = dir.path() / "checkpoint.safetensors";
+  const fs::path copy = dir.path() / "step1.safetensors";
+  fs::copy_file(own, copy);
+  c.max_steps = 2;
+  Trainer(c, TrainOptions{own.string(), 0, true, {}}).run();  // the run goes on to step 2
+  const std::string log = dd_test::read_all(dir.path() / "log.jsonl");
+  const std::string at_step_2 = dd_test::read_all(own);
+  CHECK_THROWS_WITH(Trainer(c, TrainOptions{copy.string(), 0, true, {}}),
+                    Catch::Contains(copy.string() +
+                                    ": resuming it in its folder would write over "
+                                    "the run's own checkpoint " +
+                                    own.string()));
+  CHECK(dd_test::read_all(dir.path() / "log.jsonl") == log);
+  CHECK(dd_test::read_all(own) == at_step_2);
+  // Into another folder it resumes.
+  c.out_dir = elsewhere.path().string();
+  CHECK(Trainer(c, TrainOptions{copy.string(), 0, true, {}}).run().steps == 1);
 }
 
 TEST_CASE("a resume with ema_decay from a checkpoint without an average is refused untouched",

@@ -61,6 +61,8 @@ TEST_CASE("bad safetensors files are refused with a clear message", "[safetensor
                       Catch::Contains(message));
   };
   refuses("{not json", "", "f.st: bad safetensors header: not valid JSON (at byte 3 of");
+  refuses(R"({"__metadata__":[1,2]})", "",
+          "f.st: bad safetensors header: __metadata__ is not a JSON object of strings");
   // Sizes that are not integers, and sizes whose product overflows 64 bits (2^62 x 2 floats
   // would wrap to 0 bytes and pass the size check): refused, naming the tensor.
   refuses(R"({"w":{"dtype":"F32","shape":"abc","data_offsets":[0,4]}})", "abcd",
