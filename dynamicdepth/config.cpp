@@ -255,6 +255,12 @@ void validate(const Config& c) {
   DD_CHECK(c.multi_reprojection == "all" || c.manydepth_consistency,
            "config: 'multi_reprojection' ", c.multi_reprojection,
            " needs 'manydepth_consistency' (its term supervises the pixels left out)");
+  // The reliable pixels are those of the full-resolution cost-volume check; per_scale's coarse
+  // photometric losses have no pixels to match them with.
+  DD_CHECK(c.multi_reprojection == "all" || c.photometric_scales == "full_resolution",
+           "config: 'multi_reprojection' ", c.multi_reprojection,
+           " needs 'photometric_scales' full_resolution (its reliable pixels are full-resolution "
+           "ones), got per_scale");
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",
            "config: 'occluded_voxels' must be nearest_visible or feature_max, got '",
            c.occluded_voxels, "'");

@@ -70,6 +70,12 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   CHECK_THROWS_WITH(
       apply_overrides(c, {"multi_reprojection=reliable", "manydepth_consistency=false"}),
       Catch::Contains("needs 'manydepth_consistency'"));
+  // per_scale's coarse losses have no pixels for the full-resolution reliable mask (this
+  // combination used to fail at the first training step with a shape error instead).
+  CHECK_THROWS_WITH(
+      apply_overrides(c, {"multi_reprojection=consistent", "photometric_scales=per_scale"}),
+      Catch::Contains("'multi_reprojection' consistent needs 'photometric_scales' "
+                      "full_resolution"));
   CHECK_THROWS_WITH(apply_overrides(c, {"out_dir="}),
                     Catch::Contains("'out_dir' must name a folder, got an empty string"));
   // Integers are read as what JSON holds: the largest uint64 is a seed, not -1 refused as
