@@ -132,6 +132,7 @@ Command add_infer(CLI::App& app) {
     std::string conv_precision = "fp32";
     std::vector<std::string> pair;
     int64_t max_frames = 0;
+    bool resize_each = false;
   };
   auto a = std::make_shared<Args>();
   app.add_option("--checkpoint", a->checkpoint, "trained weights (a training checkpoint)")
@@ -147,6 +148,10 @@ Command add_infer(CLI::App& app) {
   app.add_option("--max-frames", a->max_frames, "stop after this many target frames (0 = all)")
       ->capture_default_str()
       ->check(at_least(0));
+  app.add_flag("--resize-each", a->resize_each,
+               "accept frames of different sizes, each resized to the network's input as "
+               "ManyDepth's test_simple.py does (for crops of one camera whose normalised "
+               "intrinsics hold for all of them)");
   app.add_option("--out", a->out, "output folder")->capture_default_str();
   app.add_option("--conv-precision", a->conv_precision,
                  "fp32, or bf16: bfloat16 products in the convolutions (CPUs with AVX512-BF16; "
@@ -201,6 +206,7 @@ Command add_infer(CLI::App& app) {
     int64_t index = 0;
     cv::Size first_size;  // every frame of a run must have the first one's size
     std::string first_name;
+    bool said_resized = false;
     std::string missing_mask;  // the first mask file that --masks did not have
     auto next_frame = [&](Frame& f) -> bool {
       if (video.isOpened()) {
@@ -214,13 +220,25 @@ Command add_infer(CLI::App& app) {
         f.bgr = data::read_bgr8(p);
         f.name = fs::path(p).stem().string();
         // Frames of different sizes are not one camera's sequence: resizing each to the network's
-        // input would pair them with one set of intrinsics and give a silently wrong depth.
+        // input would pair them with one set of intrinsics and give a silently wrong depth,
+        // unless the user says they are crops of one camera (--resize-each).
         if (first_name.empty()) {
           first_size = f.bgr.size();
           first_name = p;
         }
-        DD_CHECK(f.bgr.size() == first_size, p, ": frame is ", f.bgr.cols, "x", f.bgr.rows,
-                 ", but ", first_name, " is ", first_size.width, "x", first_size.height);
+        DD_CHECK(a->resize_each || f.bgr.size() == first_size, p, ": frame is ", f.bgr.cols, "x",
+                 f.bgr.rows, ", but ", first_name, " is ", first_size.width, "x", first_size.height,
+                 " (--resize-each resizes each frame to the network's input, for crops of one "
+                 "camera)");
+        if (f.bgr.size() != first_size && !said_resized) {
+          std::fprintf(stderr,
+                       "ddepth infer: %s is %dx%d and %s %dx%d: each resized to %lldx%lld with "
+                       "one set of intrinsics (--resize-each)\n",
+                       first_name.c_str(), first_size.width, first_size.height, p.c_str(),
+                       f.bgr.cols, f.bgr.rows, static_cast<long long>(W),
+                       static_cast<long long>(H));
+          said_resized = true;
+        }
       }
       f.mask = cv::Mat();
       if (!a->masks.empty()) {

@@ -14,16 +14,29 @@ Command add_synth(CLI::App& app) {
       std::make_shared<std::string>(std::to_string(opt->width) + "x" + std::to_string(opt->height));
   auto quiet = std::make_shared<bool>(false);
   app.add_option("--out", opt->out_dir, "output folder")->capture_default_str();
-  app.add_option("--sequences", opt->sequences, "number of sequences")->capture_default_str();
-  app.add_option("--frames", opt->frames, "frames per sequence")->capture_default_str();
+  app.add_option("--sequences", opt->sequences, "number of sequences")
+      ->capture_default_str()
+      ->check(at_least(1));
+  app.add_option("--frames", opt->frames, "frames per sequence")
+      ->capture_default_str()
+      ->check(at_least(1));
   app.add_option("--size", *size, "image size WxH")->capture_default_str();
-  app.add_option("--seed", opt->seed, "random seed (same seed, same bytes)")->capture_default_str();
+  app.add_option("--seed", opt->seed, "random seed (same seed, same bytes)")
+      ->capture_default_str()
+      // A uint64, which CLI11 would take -1 into as 2^64 - 1.
+      ->check(CLI::Validator(
+          [](std::string& v) {
+            return v.find('-') == std::string::npos ? std::string() : "must be >= 0, got " + v;
+          },
+          "NONNEGATIVE"));
   app.add_option("--supersample", opt->supersample, "n x n colour samples per edge pixel")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(at_least(1));
   app.add_flag("--quiet", *quiet, "no progress bar");
   return [opt, size, quiet]() {
     int w = 0, h = 0;
-    if (std::sscanf(size->c_str(), "%dx%d", &w, &h) != 2 || w <= 0 || h <= 0) {
+    char rest = 0;  // anything after WxH ("416x128junk") is refused
+    if (std::sscanf(size->c_str(), "%dx%d%c", &w, &h, &rest) != 2 || w <= 0 || h <= 0) {
       std::fprintf(stderr, "ddepth synth: --size must be WxH, e.g. 416x128, got %s\n",
                    size->c_str());
       return 2;

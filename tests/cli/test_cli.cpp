@@ -136,6 +136,18 @@ TEST_CASE("ddepth synth renders the sequences, frames and splits asked for", "[c
   const cv::Mat depth =
       cv::imread((t.data / "seq_004/depth/000000.png").string(), cv::IMREAD_UNCHANGED);
   CHECK(depth.type() == CV_16UC1);  // metres x 256
+  // Bad options are refused before anything is rendered (a negative seed would wrap to 2^64 - 1,
+  // a size with more after WxH used to be read as WxH).
+  for (const auto& [args, said] : std::vector<std::pair<std::string, std::string>>{
+           {"--seed -1", "--seed: must be >= 0, got -1"},
+           {"--size 128x64junk", "--size must be WxH, e.g. 416x128, got 128x64junk"},
+           {"--frames 0", "--frames: must be >= 1, got 0"}}) {
+    const Run bad = ddepth("synth --out never " + args + " --quiet", t.dir.path());
+    INFO(args << ": " << bad.output);
+    CHECK(bad.status != 0);
+    CHECK(says(bad, said));
+    CHECK_FALSE(fs::exists(t.dir.path() / "never"));
+  }
 }
 
 TEST_CASE("ddepth train logs every step and each validation and writes checkpoint and curves",
@@ -576,6 +588,17 @@ TEST_CASE("ddepth infer refuses frames and masks whose sizes do not match", "[cl
   CHECK(says(pair, "half.png: frame is " + std::to_string(half.cols) + "x" +
                        std::to_string(half.rows) + ", but synth/seq_004/rgb/000000.png is " +
                        std::to_string(frame.cols) + "x" + std::to_string(frame.rows)));
+  CHECK(says(pair, "(--resize-each resizes each frame to the network's input"));
+  // With --resize-each the pair is taken (as ManyDepth's test_simple.py takes its two crops),
+  // and the resize is said.
+  const Run resized = ddepth(
+      "infer --checkpoint run/checkpoint.safetensors --pair synth/seq_004/rgb/000000.png "
+      "half.png --resize-each --out resized",
+      d);
+  INFO(resized.output);
+  CHECK(resized.status == 0);
+  CHECK(says(resized, "each resized to 64x64 with one set of intrinsics (--resize-each)"));
+  CHECK(fs::exists(d / "resized/half_panel.png"));
   // Masks at half the frames' size.
   fs::create_directories(d / "frames");
   fs::create_directories(d / "small_masks");
@@ -635,7 +658,7 @@ TEST_CASE("every ddepth subcommand's help shows its defaults", "[cli]") {
   // The demo's default follows the build's kernels (tools/cmd_demo.cpp), which --version names.
   const bool avx512 = says(ddepth("--version", dir.path()), "kernels: AVX-512");
   const std::vector<std::pair<std::string, std::string>> cases = {
-      {"synth", "--sequences INT=40"},
+      {"synth", "--sequences INT:POSITIVE=40"},
       {"eval", "--out TEXT=outputs/eval"},
       {"infer", "--out TEXT=outputs/infer"},
       {"demo",
