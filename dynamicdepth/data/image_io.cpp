@@ -1,5 +1,6 @@
 #include "dynamicdepth/data/image_io.h"
 
+#include <algorithm>
 #include <array>
 #include <cstdio>
 #include <cstring>
@@ -119,8 +120,32 @@ ImageInfo probe_image(const std::string& path, const std::string& what) {
   fail(what, path, n == 0 ? "empty file" : "not a PNG or JPEG image");
 }
 
+// Whether a JPEG file ends with its end-of-image marker FF D9 (trailing zero padding allowed).
+// libjpeg decodes a file cut short with only a warning on stderr ("Premature end of JPEG file")
+// and OpenCV returns the image with its missing rows grey: a frame that would be silently wrong.
+bool jpeg_is_whole(std::FILE* f) {
+  std::array<unsigned char, 64> tail{};
+  if (std::fseek(f, 0, SEEK_END) != 0) return false;
+  const long size = std::ftell(f);
+  const long n = std::min<long>(size, static_cast<long>(tail.size()));
+  if (n < 4 || std::fseek(f, size - n, SEEK_SET) != 0) return false;
+  if (std::fread(tail.data(), 1, size_t(n), f) != size_t(n)) return false;
+  long end = n;
+  while (end > 2 && tail[size_t(end - 1)] == 0) --end;
+  return tail[size_t(end - 2)] == 0xFF && tail[size_t(end - 1)] == 0xD9;
+}
+
 cv::Mat read_bgr8(const std::string& path) {
   require_file(path, "image");  // OpenCV says only "cannot decode" for a missing file
+  {
+    File f(std::fopen(path.c_str(), "rb"));
+    if (!f) fail("image", path, "cannot be read");
+    std::array<unsigned char, 3> head{};
+    const bool jpeg = std::fread(head.data(), 1, 3, f.get()) == 3 && head[0] == 0xFF &&
+                      head[1] == 0xD8 && head[2] == 0xFF;
+    if (jpeg && !jpeg_is_whole(f.get()))
+      fail("image", path, "truncated JPEG (it does not end with the end-of-image marker FF D9)");
+  }
   cv::Mat m = cv::imread(path, cv::IMREAD_COLOR);
   if (m.empty()) fail("image", path, "cannot decode");
   return m;

@@ -524,3 +524,19 @@ TEST_CASE("image_io: header probe reads PNG and JPEG sizes without decoding", "[
   CHECK_THROWS_WITH(probe_image((tmp.path() / "c.png").string(), "mask"),
                     "mask " + (tmp.path() / "c.png").string() + ": missing file");
 }
+
+TEST_CASE("image_io: a JPEG cut short is refused, not decoded with grey rows", "[kitti]") {
+  TempDir tmp;
+  const fs::path whole = tmp.path() / "whole.jpg", cut = tmp.path() / "cut.jpg";
+  REQUIRE(cv::imwrite(whole.string(), dd_test::pattern_bgr(64, 48, 2)));
+  CHECK(read_bgr8(whole.string()).size() == cv::Size(64, 48));
+  // The first two thirds of the file: libjpeg would warn and OpenCV return 64x48 pixels anyway.
+  const std::string bytes = dd_test::read_all(whole);
+  dd_test::write_text(cut, bytes.substr(0, bytes.size() * 2 / 3));
+  CHECK_THROWS_WITH(read_bgr8(cut.string()),
+                    "image " + cut.string() +
+                        ": truncated JPEG (it does not end with the end-of-image marker FF D9)");
+  // Zero padding after the marker (some writers pad to a block) is a whole file.
+  dd_test::write_text(tmp.path() / "padded.jpg", bytes + std::string(5, '\0'));
+  CHECK(read_bgr8((tmp.path() / "padded.jpg").string()).size() == cv::Size(64, 48));
+}
