@@ -138,7 +138,8 @@ Command add_infer(CLI::App& app) {
   app.add_option("--checkpoint", a->checkpoint, "trained weights (a training checkpoint)")
       ->required();
   app.add_option("--pair", a->pair, "two images: frame t-1 then frame t")->expected(2);
-  app.add_option("--folder", a->folder, "a folder of frames in name order");
+  app.add_option("--folder", a->folder,
+                 "a folder of frames (.png, .jpg), in the order of the numbers in their names");
   app.add_option("--video", a->video, "a video file (OpenCV)");
   app.add_option("--masks", a->masks,
                  "folder of dynamic-object masks, NAME.png per frame (non-zero = dynamic)");

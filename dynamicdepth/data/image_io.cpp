@@ -120,6 +120,8 @@ ImageInfo probe_image(const std::string& path, const std::string& what) {
   fail(what, path, n == 0 ? "empty file" : "not a PNG or JPEG image");
 }
 
+namespace {
+
 // Whether a JPEG file ends with its end-of-image marker FF D9 (trailing zero padding allowed).
 // libjpeg decodes a file cut short with only a warning on stderr ("Premature end of JPEG file")
 // and OpenCV returns the image with its missing rows grey: a frame that would be silently wrong.
@@ -134,6 +136,8 @@ bool jpeg_is_whole(std::FILE* f) {
   while (end > 2 && tail[size_t(end - 1)] == 0) --end;
   return tail[size_t(end - 2)] == 0xFF && tail[size_t(end - 1)] == 0xD9;
 }
+
+}  // namespace
 
 cv::Mat read_bgr8(const std::string& path) {
   require_file(path, "image");  // OpenCV says only "cannot decode" for a missing file
