@@ -85,6 +85,7 @@ const std::map<std::string, Field>& schema() {
       {"manydepth_consistency", field(&Config::manydepth_consistency)},
       {"consistency_on_dynamic", field(&Config::consistency_on_dynamic)},
       {"multi_reprojection", field(&Config::multi_reprojection)},
+      {"matching_mask", field(&Config::matching_mask)},
       {"occlusion_aware_cv", field(&Config::occlusion_aware_cv)},
       {"occluded_voxels", field(&Config::occluded_voxels)},
       {"occlusion_radius", field(&Config::occlusion_radius)},
@@ -261,6 +262,8 @@ void validate(const Config& c) {
            "config: 'multi_reprojection' ", c.multi_reprojection,
            " needs 'photometric_scales' full_resolution (its reliable pixels are full-resolution "
            "ones), got per_scale");
+  DD_CHECK(c.matching_mask == "method" || c.matching_mask == "manydepth",
+           "config: 'matching_mask' must be method or manydepth, got '", c.matching_mask, "'");
   DD_CHECK(c.occluded_voxels == "nearest_visible" || c.occluded_voxels == "feature_max",
            "config: 'occluded_voxels' must be nearest_visible or feature_max, got '",
            c.occluded_voxels, "'");

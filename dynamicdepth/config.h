@@ -76,6 +76,11 @@ struct Config {
   //              and the authors' compute_losses, where the two masks are complements;
   //   consistent only where the cost volume is reliable, but everywhere on augmented samples.
   std::string multi_reprojection = "all";
+  // How the cost volume's reliability is judged: method (METHOD.md: confidence = every sample
+  // inside the margin; the consistency mask of scale s against that scale's D^pr) or manydepth
+  // (ManyDepth's code: also no confidence within 2 pixels of the 1/4-scale map's edge, and every
+  // scale's mask against the finest D^pr).
+  std::string matching_mask = "method";
   bool occlusion_aware_cv = true;  // missing/occluded voxels in the cost volume (Eq. 3-4)
   std::string occluded_voxels = "nearest_visible";  // nearest_visible (paper) | feature_max
   int64_t occlusion_radius = 3;

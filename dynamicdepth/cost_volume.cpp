@@ -377,6 +377,8 @@ CostVolume build_cost_volume(const Tensor& F_t, const Tensor& F_s, const Tensor&
              O_s.shape_str());
   }
   DD_CHECK(options.border >= 0.f, "build_cost_volume: border must be >= 0, got ", options.border);
+  DD_CHECK(options.target_border >= 0, "build_cost_volume: target_border must be >= 0, got ",
+           options.target_border);
   hypotheses_per_sample(hypotheses, B, "build_cost_volume");  // checks the shape
   const int64_t P = hypotheses.size(-1);
 
@@ -386,6 +388,15 @@ CostVolume build_cost_volume(const Tensor& F_t, const Tensor& F_s, const Tensor&
     NoGradGuard no_grad;
     pos = sweep_positions(K.detach(), inv_K.detach(), T_ts.detach(), hypotheses.detach(), h, w);
     cv.missing = missing_mask(pos, h, w, options.border);
+    if (options.target_border > 0) {
+      const int64_t e = options.target_border;
+      Tensor edge = Tensor::zeros({1, 1, h, w});  // [1, 1, h, w], broadcast over B and P
+      float* m = edge.data();
+      for (int64_t y = 0; y < h; ++y)
+        for (int64_t x = 0; x < w; ++x)
+          m[y * w + x] = (y < e || y >= h - e || x < e || x >= w - e) ? 1.f : 0.f;
+      cv.missing = maximum(cv.missing, edge);
+    }
     cv.occluded = O_s.defined() ? occlusion_mask(O_s, pos, options.occlusion_threshold)
                                 : Tensor::zeros({B, P, h, w});
   }

@@ -44,7 +44,10 @@ enum class OcclusionFill {
 };
 
 struct CostVolumeOptions {
-  float border = 2.f;                // missing: sample outside [border, w - border] x ...
+  float border = 2.f;  // missing: sample outside [border, w - border] x ...
+  // Missing also every voxel of a TARGET pixel within this many pixels of the map's edge
+  // (ManyDepth's current_mask, against its ResNet's zero padding: 2; METHOD.md: 0).
+  int target_border = 0;
   float occlusion_threshold = 0.5f;  // occluded: bilinear O_s at the sample > threshold
   int radius = 3;                    // Eq. 4: the bins p +- 1 .. p +- radius are searched
   OcclusionFill fill = OcclusionFill::NeighbourCost;

@@ -55,6 +55,7 @@ DynamicDepthModel::DynamicDepthModel(const Config& cfg, Generator& gen) : config
 CostVolumeOptions DynamicDepthModel::cost_volume_options() const {
   CostVolumeOptions o;
   o.radius = static_cast<int>(config.occlusion_radius);
+  o.target_border = config.matching_mask == "manydepth" ? 2 : 0;
   o.fill = config.occluded_voxels == "feature_max" ? OcclusionFill::FeatureMax
                                                    : OcclusionFill::NeighbourCost;
   return o;

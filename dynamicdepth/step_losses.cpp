@@ -144,7 +144,9 @@ std::vector<ScaleLoss> multi_scale_losses(const LossContext& x, const NetworkOut
     Tensor reliable, where_reliable;
     if (c.manydepth_consistency) {
       NoGradGuard no_grad;
-      Tensor consistent = consistency_mask(cv_depth_full, depth_prior[s].detach(), confidence_full);
+      // ManyDepth's compute_matching_mask judges every scale against the finest D^pr.
+      const Tensor& judge = c.matching_mask == "manydepth" ? depth_prior[0] : depth_prior[s];
+      Tensor consistent = consistency_mask(cv_depth_full, judge.detach(), confidence_full);
       // With DOMD the cost volume on S_t is matched against I^d, which D^pr painted, so its
       // argmin agrees with D^pr there by construction and ManyDepth's check never finds those
       // pixels unreliable; consistency_on_dynamic counts them as unreliable.

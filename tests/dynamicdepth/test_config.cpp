@@ -65,6 +65,8 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
   // Each refusal above left c as it was (else the next check would meet the last bad value).
   CHECK(c.occluded_voxels == "nearest_visible");
   CHECK(c.conv_precision == "fp32");
+  CHECK_THROWS_WITH(apply_overrides(c, {"matching_mask=paper"}),
+                    Catch::Contains("'matching_mask' must be method or manydepth, got 'paper'"));
   CHECK_THROWS_WITH(apply_overrides(c, {"multi_reprojection=some"}),
                     Catch::Contains("'multi_reprojection' must be all, reliable or consistent"));
   CHECK_THROWS_WITH(

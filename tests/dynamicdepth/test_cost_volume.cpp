@@ -463,6 +463,38 @@ TEST_CASE(
   }
 }
 
+TEST_CASE("cost volume: target_border 2 leaves the map's 2-pixel edge without confidence",
+          "[cost_volume]") {
+  // The source camera 0.05 left of and above the target's (fx = fy = 10): hypotheses 1, 2, 3, 4
+  // sample 0.5, 0.25, 0.17, 0.125 px left of and above each pixel, never on a pixel centre. All
+  // samples fall inside [2, w-2] x [2, h-2] for columns 3..8 and rows 3..6 (x - 0.5 >= 2 and
+  // x - 0.125 <= 8): the margin alone. ManyDepth's current_mask also takes the target's own edge
+  // of 2 pixels, column 8 = w - 2 and row 6 = h - 2.
+  const int64_t h = 8, w = 10, P = 4;
+  const Eigen::Matrix4d K = pixel_K(10, 10, 4.5, 3.5);
+  const Tensor hyp = geo::depth_hypotheses(1.f, 4.f, P);
+  Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+  T(0, 3) = -0.05;
+  T(1, 3) = -0.05;
+  dd::Generator gen(6);
+  const Tensor ft = Tensor::rand({1, 3, h, w}, gen), fs = Tensor::rand({1, 3, h, w}, gen);
+  ddd::CostVolumeOptions manydepth;
+  manydepth.target_border = 2;
+  const ddd::CostVolume plain =
+      ddd::build_cost_volume(ft, fs, mats(K), mats(geo::inverse_K(K)), mats(T), hyp);
+  const ddd::CostVolume edged = ddd::build_cost_volume(ft, fs, mats(K), mats(geo::inverse_K(K)),
+                                                       mats(T), hyp, Tensor(), manydepth);
+  for (int64_t y = 0; y < h; ++y) {
+    for (int64_t x = 0; x < w; ++x) {
+      INFO("pixel " << x << ", " << y);
+      CHECK(plain.confidence.data()[y * w + x] == (x >= 3 && x <= 8 && y >= 3 && y <= 6));
+      CHECK(edged.confidence.data()[y * w + x] == (x >= 3 && x <= 7 && y >= 3 && y <= 5));
+    }
+  }
+  CHECK(dd::sum(plain.confidence).item() == 24.f);  // 6 x 4
+  CHECK(dd::sum(edged.confidence).item() == 15.f);  // 5 x 3
+}
+
 TEST_CASE("cost volume: occluded voxels are where the sample lands on O_s", "[cost_volume]") {
   const int64_t h = 10, w = 24, P = 12;
   const Eigen::Matrix4d K = pixel_K(16, 16, 11.5, 4.5);

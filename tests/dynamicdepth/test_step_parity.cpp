@@ -3,9 +3,10 @@
 // and confidence) and a fixed batch, against tests/reference/gen_step_fixtures.py, which computes
 // every named term of METHOD.md section 6 and the gradient of the total with respect to every
 // disparity and pose in float64, written from METHOD.md in the style of Monodepth2's and
-// ManyDepth's trainers rather than from our code. Four cases: the defaults; switching, masking
+// ManyDepth's trainers rather than from our code. Five cases: the defaults; switching, masking
 // off with ManyDepth's reliable pixels and off-image masking; the per-scale photometric loss with
-// ManyDepth's term on S_t; the "consistent" pixels without cycle consistency.
+// ManyDepth's term on S_t; the "consistent" pixels without cycle consistency; matching_mask
+// manydepth (every scale's consistency mask against the finest D^pr).
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <string>
@@ -155,4 +156,9 @@ TEST_CASE("step parity: the per-scale photometric losses match PyTorch", "[parit
 TEST_CASE("step parity: the consistent pixels without cycle consistency match PyTorch",
           "[parity][step]") {
   check_case("consistent");
+}
+
+TEST_CASE("step parity: ManyDepth's matching mask judged by the finest prior matches PyTorch",
+          "[parity][step]") {
+  check_case("manydepth_mask");
 }

@@ -44,7 +44,8 @@ def f32(t):
 DEFAULTS = dict(min_depth=0.1, max_depth=100.0, ssim_weight=0.85, smoothness_weight=1e-3,
                 loss_switching=True, loss_masking=True, manydepth_consistency=True,
                 cycle_consistency=True, consistency_on_dynamic=False, multi_reprojection="all",
-                off_image_masking=False, photometric_scales="full_resolution", domd=True)
+                off_image_masking=False, photometric_scales="full_resolution", domd=True,
+                matching_mask="method")
 
 
 # ---- geometry (Monodepth2's BackprojectDepth / Project3D) ----
@@ -239,7 +240,9 @@ def step_losses(c, x):
             eo_p, eo_n = photometric(wp, target, gamma), photometric(wn, target, gamma)
         reliable = where_reliable = None
         if c["manydepth_consistency"]:
-            consistent = consistency_mask(cv_full, depth_prior[s].detach(), conf_full)
+            # ManyDepth's compute_matching_mask judges every scale by the finest D^pr.
+            judge = depth_prior[0] if c["matching_mask"] == "manydepth" else depth_prior[s]
+            consistent = consistency_mask(cv_full, judge.detach(), conf_full)
             if c["consistency_on_dynamic"]:
                 consistent = consistent * (1 - S_t)
             reliable = consistent * not_augmented
@@ -369,6 +372,7 @@ CASES = {
                       off_image_masking=True),
     "per_scale": dict(photometric_scales="per_scale", consistency_on_dynamic=True),
     "consistent": dict(multi_reprojection="consistent", cycle_consistency=False),
+    "manydepth_mask": dict(matching_mask="manydepth"),
 }
 
 
