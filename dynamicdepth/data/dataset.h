@@ -60,7 +60,8 @@ struct DatasetOptions {
 enum class DepthKind {
   None,
   Png16,     // 16-bit PNG, metres x 256, 0 = none (KITTI annotated / projected, synthetic)
-  Velodyne,  // KITTI velodyne .bin projected with P_velo_to_image (Monodepth2's generate_depth_map)
+  Velodyne,  // KITTI velodyne .bin projected with P_velo_to_image, depth = velodyne x (Monodepth2's
+             // export_gt_depth)
   Disparity,  // Cityscapes 16-bit disparity: d = (p - 1) / 256 for p > 0, depth = baseline fx / d
 };
 

@@ -210,7 +210,10 @@ void labels_to_mask(const cv::Mat& labels, int64_t width, int64_t height, bool b
   if (labels.cols == width && labels.rows == height) {
     resized = labels;
   } else {
-    cv::resize(labels, resized, cv::Size(int(width), int(height)), 0, 0, cv::INTER_NEAREST);
+    // Pixel centres aligned (as the images' INTER_AREA and the evaluation's way back,
+    // metrics.h mask_at_size): INTER_NEAREST samples floor(x * scale) and moves a mask by up to a
+    // source pixel to the right and down.
+    cv::resize(labels, resized, cv::Size(int(width), int(height)), 0, 0, cv::INTER_NEAREST_EXACT);
   }
   std::vector<uint8_t> lut(65536, 0);
   if (binary) {

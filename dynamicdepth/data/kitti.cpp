@@ -146,7 +146,7 @@ std::vector<float> read_velodyne_bin(const std::string& path) {
 }
 
 std::vector<float> velodyne_depth_map(const float* points, int64_t num_points, const Matrix34d& P,
-                                      int64_t width, int64_t height) {
+                                      int64_t width, int64_t height, VelodyneDepth kind) {
   std::vector<float> depth(size_t(width * height), 0.f);
   std::vector<uint8_t> hit(depth.size(), 0);
   for (int64_t i = 0; i < num_points; ++i) {
@@ -160,7 +160,7 @@ std::vector<float> velodyne_depth_map(const float* points, int64_t num_points, c
     const double ui = std::nearbyint(u) - 1, vi = std::nearbyint(v) - 1;
     if (ui < 0 || vi < 0 || ui >= double(width) || vi >= double(height)) continue;
     const size_t q = size_t(vi) * size_t(width) + size_t(ui);
-    const float d = float(p[2]);
+    const float d = float(kind == VelodyneDepth::kForwardX ? x : p[2]);
     if (!hit[q] || d < depth[q]) depth[q] = d;  // several points on a pixel: the nearest wins
     hit[q] = 1;
   }

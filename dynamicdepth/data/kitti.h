@@ -53,13 +53,23 @@ Matrix34d velo_to_image(const KittiCamera& camera, const Eigen::Matrix4d& velo_t
 // it is missing or its size is not a multiple of 16 bytes.
 std::vector<float> read_velodyne_bin(const std::string& path);
 
+// What a pixel of the velodyne depth map holds.
+enum class VelodyneDepth {
+  kForwardX,  // the point's velodyne x, its distance ahead of the sensor: Monodepth2's
+              // export_gt_depth.py (generate_depth_map(..., vel_depth=True)), the ground truth of
+              // the Eigen split that the papers' Table 1 is scored on
+  kCameraZ,   // its depth in the rectified camera (generate_depth_map's default), about
+              // x - 0.29 m on the 2011_09_26 rig: 3 % nearer at 10 m
+};
+
 // Monodepth2's generate_depth_map: points [N, 4] (x, y, z, r) in velodyne coordinates; keeps the
 // points in front (x >= 0), projects them with P, rounds to pixel (round(u) - 1, round(v) - 1) as
 // the KITTI devkit does, keeps those inside width x height, and at a pixel hit by several points
-// keeps the nearest. Returns the depth (the projected z, metres) row-major [height, width], 0 =
-// none.
+// keeps the nearest (by the depth it stores). Returns the depth in metres row-major
+// [height, width], 0 = none.
 std::vector<float> velodyne_depth_map(const float* points, int64_t num_points, const Matrix34d& P,
-                                      int64_t width, int64_t height);
+                                      int64_t width, int64_t height,
+                                      VelodyneDepth kind = VelodyneDepth::kForwardX);
 
 // One GPS/IMU record (oxts/data/N.txt: lat, lon, alt, roll, pitch, yaw, then velocities ...).
 struct OxtsPacket {

@@ -187,15 +187,19 @@ TEST_CASE("kitti: velodyne projection keeps points in front, nearest wins, devki
       25, -0.125f, 0,  0.5f,  // u 50.5 exactly -> np.round half to even: 50 -> 49 (not 50)
       25, -0.375f, 0,  0.5f,  // u 51.5 exactly -> 52 -> 51: pixel (51, 39), depth 25
   };
-  const std::vector<float> d = velodyne_depth_map(pts.data(), 7, P, 100, 80);
-  auto at = [&](int u, int v) { return d[size_t(v * 100 + u)]; };
-  CHECK(at(49, 39) == 5.f);
-  CHECK(at(50, 39) == 0.f);
-  CHECK(at(59, 44) == 20.f);
-  CHECK(at(51, 39) == 25.f);
-  int valid = 0;
-  for (float x : d) valid += x > 0;
-  CHECK(valid == 3);
+  // This P's third row is velodyne x, so both kinds of depth agree here (the next test tells
+  // them apart with a real rig).
+  for (const VelodyneDepth kind : {VelodyneDepth::kForwardX, VelodyneDepth::kCameraZ}) {
+    const std::vector<float> d = velodyne_depth_map(pts.data(), 7, P, 100, 80, kind);
+    auto at = [&](int u, int v) { return d[size_t(v * 100 + u)]; };
+    CHECK(at(49, 39) == 5.f);
+    CHECK(at(50, 39) == 0.f);
+    CHECK(at(59, 44) == 20.f);
+    CHECK(at(51, 39) == 25.f);
+    int valid = 0;
+    for (float x : d) valid += x > 0;
+    CHECK(valid == 3);
+  }
 }
 
 TEST_CASE("kitti: velodyne .bin through the data set, with the drive's calibration", "[kitti]") {
@@ -223,9 +227,14 @@ TEST_CASE("kitti: velodyne .bin through the data set, with the drive's calibrati
   for (int i = 0; i < 2; ++i) {
     const Eigen::Vector3d p = P * Eigen::Vector4d(pts[4 * i], pts[4 * i + 1], pts[4 * i + 2], 1);
     const int u = int(std::nearbyint(p[0] / p[2])) - 1, v = int(std::nearbyint(p[1] / p[2])) - 1;
-    CHECK(s.depth_gt.at({0, v, u}) == Approx(p[2]));
-    // The camera sits 0.27 m in front of the velodyne (T_z = -0.2718): depth ~ x - 0.29 here.
+    // The ground truth is the point's velodyne x, as Monodepth2's export_gt_depth.py stores it
+    // for the Eigen split (10 m and 25 m exactly); the camera's z would be about x - 0.29, since
+    // the camera sits 0.27 m in front of the velodyne (T_z = -0.2718).
+    CHECK(s.depth_gt.at({0, v, u}) == pts[4 * i]);
     CHECK(p[2] == Approx(pts[4 * i] - 0.29).margin(0.03));
+    const std::vector<float> z =
+        velodyne_depth_map(pts.data(), 3, P, 1242, 375, VelodyneDepth::kCameraZ);
+    CHECK(z[size_t(v) * 1242 + size_t(u)] == Approx(p[2]));
     ++found;
   }
   int valid = 0;

@@ -6,6 +6,9 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
+#include "dynamicdepth/data/image_io.h"
 #include "dynamicdepth/data/sample.h"
 #include "dynamicdepth/metrics.h"
 #include "dynamicdepth/report.h"
@@ -214,6 +217,29 @@ TEST_CASE("evaluate: dynamic metrics only over S_t, reusing the image's ratio", 
   CHECK(h.n_dynamic == 1);
   // No mask -> no dynamic pixels.
   CHECK(ddd::evaluate_image(pred, gt, {}, {}).n_dynamic == 0);
+}
+
+TEST_CASE("evaluate: a mask brought to the training size and back is not shifted", "[evaluate]") {
+  // A car in columns 100..108 of a 416-wide label map (Cityscapes id 26), brought to the
+  // training width 192 as the loaders do, then back to the 416-wide GT as evaluate_image does.
+  // Centre-aligned both ways (OpenCV's INTER_NEAREST_EXACT): source column floor((x + 0.5)
+  // 416 / 192) is in 100..108 for x in 46..49, and floor((X + 0.5) 192 / 416) is in 46..49 for
+  // X in 100..107: the car comes back at its own left edge, one column narrower (the coarse grid
+  // holds 4 columns of 2.17). INTER_NEAREST, floor(x 416 / 192), kept columns 47..50, which came
+  // back as 102..109: two columns to the right.
+  cv::Mat labels(4, 416, CV_8UC1, cv::Scalar(7));  // 7: road
+  labels.colRange(100, 109).setTo(26);
+  std::vector<float> small(size_t(4 * 192));
+  dd::data::labels_to_mask(labels, 192, 4, /*binary=*/false, {26}, small.data());
+  for (int64_t x = 0; x < 192; ++x) {
+    INFO("training column " << x);
+    CHECK(small[size_t(192 + x)] == ((x >= 46 && x <= 49) ? 1.f : 0.f));
+  }
+  const Tensor back = ddd::mask_at_size(Tensor::from_vector(small, {1, 4, 192}), 4, 416);
+  for (int64_t x = 0; x < 416; ++x) {
+    INFO("column " << x);
+    CHECK(back.at({0, 1, x}) == ((x >= 100 && x <= 107) ? 1.f : 0.f));
+  }
 }
 
 TEST_CASE("evaluate: averaging over images, ratios and counts", "[evaluate]") {
