@@ -138,7 +138,11 @@ Config config_from_json(const std::string& text, const std::string& source) {
   DD_CHECK(j.is_object(), source, ": a config must be a JSON object");
   Config c;
   for (auto it = j.begin(); it != j.end(); ++it) set_key(c, it.key(), it.value(), source);
-  validate(c);
+  try {
+    validate(c);
+  } catch (const Error& e) {  // a value out of its range: say in which file
+    throw_error(source, ": ", e.what());
+  }
   return c;
 }
 

@@ -46,8 +46,10 @@ TEST_CASE("unknown keys and bad values are refused with the key named", "[config
                     Catch::Contains("my.json: 'batch_size' must be an integer, got \"four\""));
   CHECK_THROWS_WITH(config_from_json(R"({"domd": 1})", "my.json"),
                     Catch::Contains("'domd' must be true or false"));
-  CHECK_THROWS_WITH(config_from_json(R"({"width": 100})", "my.json"),
-                    Catch::Contains("'width' and 'height' must be multiples of 32"));
+  // A value out of its range names the file as well as the key.
+  CHECK_THROWS_WITH(
+      config_from_json(R"({"width": 100})", "my.json"),
+      Catch::Contains("my.json: config: 'width' and 'height' must be multiples of 32"));
   CHECK_THROWS_WITH(config_from_json("{oops", "my.json"), Catch::Contains("my.json: bad JSON"));
   CHECK_THROWS_WITH(config_from_json(R"({"encoder_width": 2})", "my.json"),
                     Catch::Contains("'encoder_width' must be in [4, 256], got 2"));
