@@ -2,6 +2,7 @@
 #include "core/autograd.h"
 
 #include <atomic>
+#include <string>
 #include <unordered_map>
 #include <unordered_set>
 
@@ -56,7 +57,12 @@ void record(const char* name, Tensor& out, const std::vector<Tensor>& inputs, Ba
   node->out_shape = out.shape();
   node->backward = std::move(backward);
   node->inputs.reserve(inputs.size());
-  for (const Tensor& t : inputs) {
+  node->used.reserve(inputs.size() + 1);
+  for (size_t i = 0; i < inputs.size(); ++i) {
+    const Tensor& t = inputs[i];
+    if (t.defined()) {
+      node->used.push_back({t.impl().storage, t.impl().storage->version(), static_cast<int>(i)});
+    }
     Edge e;
     if (t.defined() && t.requires_grad()) {
       if (t.grad_fn()) {
@@ -67,6 +73,7 @@ void record(const char* name, Tensor& out, const std::vector<Tensor>& inputs, Ba
     }
     node->inputs.push_back(std::move(e));
   }
+  node->used.push_back({out.impl().storage, out.impl().storage->version(), -1});
   out.impl().grad_fn = node;
   out.impl().requires_grad = true;
 }
@@ -96,6 +103,21 @@ void accumulate_into_leaf(TensorImpl& leaf, Tensor g) {
     }
   } else {
     Tensor(leaf.grad).add_(g);
+  }
+}
+
+// Refuses to run the closure of `node` when a tensor it used was written in place since.
+void check_versions(const Node& node) {
+  for (const UsedVersion& u : node.used) {
+    const std::shared_ptr<Storage> storage = u.storage.lock();
+    if (!storage || storage->version() == u.version) continue;
+    const std::string which =
+        u.input < 0 ? std::string("the output") : "input " + std::to_string(u.input);
+    throw_error(
+        "backward: ", which, " of '", node.name,
+        "' was written in place (fill_, copy_, add_ or mul_) after the op used it (version ",
+        u.version, ", now ", storage->version(),
+        "); its gradient would come from the new values. Write into a clone() instead");
   }
 }
 
@@ -152,6 +174,7 @@ void run_backward(const Tensor& root, const Tensor& gradient, bool retain_graph)
              "' was already freed; pass retain_graph=true to backward twice");
     DD_CHECK(g.shape() == node->out_shape, "backward: '", node->name, "' got a gradient of shape ",
              g.shape_str(), " for an output of shape ", shape_str(node->out_shape));
+    check_versions(*node);
     Needs needs(node->inputs.size());
     for (size_t i = 0; i < needs.size(); ++i) needs[i] = node->inputs[i].needed();
     Grads input_grads;

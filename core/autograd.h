@@ -15,6 +15,13 @@
 //     return Grads{needs[0] ? mul(g, b) : Tensor(), needs[1] ? mul(g, a) : Tensor()};
 //   });
 // The closure runs with grad mode off, so the ops it calls record nothing.
+//
+// In-place writes: record() notes the version of the storage of every input and of the output
+// (core/storage.h), and backward refuses to run a closure when one of them was written in place
+// since (fill_, copy_, add_, mul_ on the tensor or on any view of it, a detach() included): the
+// closure may have saved that tensor, and would compute a wrong gradient from the new values. The
+// check is on every input, saved or not, so it is stricter than PyTorch's for ops such as add that
+// save nothing; write into a clone() to keep a graph usable.
 #pragma once
 
 #include <functional>
@@ -35,10 +42,18 @@ struct Edge {
   bool needed() const { return node != nullptr || leaf != nullptr; }
 };
 
+// The version of one storage when an op used it (`input` -1 is the op's output).
+struct UsedVersion {
+  std::weak_ptr<Storage> storage;  // weak: a storage nobody saved may go away
+  uint64_t version = 0;
+  int input = -1;
+};
+
 struct Node {
   const char* name = "";  // the op, for profiles and error messages
   std::vector<Edge> inputs;
-  Shape out_shape;  // the shape the incoming gradient must have
+  std::vector<UsedVersion> used;  // checked before backward runs
+  Shape out_shape;                // the shape the incoming gradient must have
   BackwardFn backward;
   void release() { backward = nullptr; }  // frees the saved tensors
 };

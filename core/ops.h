@@ -17,8 +17,10 @@ Tensor add(const Tensor& a, const Tensor& b);
 Tensor sub(const Tensor& a, const Tensor& b);
 Tensor mul(const Tensor& a, const Tensor& b);
 Tensor div(const Tensor& a, const Tensor& b);
-Tensor minimum(const Tensor& a, const Tensor& b);  // gradient to the smaller (a on ties)
-Tensor maximum(const Tensor& a, const Tensor& b);  // gradient to the larger (a on ties)
+// minimum/maximum as PyTorch's: a NaN on either side gives NaN; the gradient goes to the smaller
+// (larger) side, split in halves on a tie (each side gets the whole gradient where either is NaN).
+Tensor minimum(const Tensor& a, const Tensor& b);
+Tensor maximum(const Tensor& a, const Tensor& b);
 Tensor pow(const Tensor& a, float exponent);
 Tensor add(const Tensor& a, float b);
 Tensor mul(const Tensor& a, float b);
@@ -27,7 +29,8 @@ Tensor exp(const Tensor& a);
 Tensor log(const Tensor& a);
 Tensor abs(const Tensor& a);  // subgradient 0 at 0
 Tensor sqrt(const Tensor& a);
-Tensor clamp(const Tensor& a, float lo, float hi);  // gradient 1 strictly inside, 0 outside
+Tensor clamp(const Tensor& a, float lo,
+             float hi);  // gradient 1 on [lo, hi], bounds included (PyTorch)
 Tensor relu(const Tensor& a);
 Tensor elu(const Tensor& a, float alpha = 1.f);
 Tensor sigmoid(const Tensor& a);
@@ -85,7 +88,8 @@ Tensor sum(const Tensor& a, const Shape& dims, bool keepdim = false);
 Tensor mean(const Tensor& a);
 Tensor mean(const Tensor& a, const Shape& dims, bool keepdim = false);
 // min/max over one dim: values (differentiable, gradient to the first extremum) and indices
-// (float holding exact integers, no gradient).
+// (float holding exact integers, no gradient). As in PyTorch, a NaN wins: the first NaN of a row is
+// its value and index.
 std::pair<Tensor, Tensor> min(const Tensor& a, int64_t dim, bool keepdim = false);
 std::pair<Tensor, Tensor> max(const Tensor& a, int64_t dim, bool keepdim = false);
 Tensor argmin(const Tensor& a, int64_t dim, bool keepdim = false);

@@ -19,6 +19,11 @@ class Storage {
 
   float* data() const { return data_; }
   int64_t numel() const { return numel_; }
+  // Counts the in-place writes (Tensor::fill_, copy_, add_, mul_) into this buffer, through any
+  // view of it, so that backward can tell a saved tensor that was overwritten after its op used it
+  // (PyTorch's version counter). Raw writes through data() are not counted.
+  uint64_t version() const { return version_; }
+  void bump_version() { ++version_; }
 
  private:
   Storage(float* data, int64_t numel, size_t block_bytes)
@@ -26,6 +31,7 @@ class Storage {
   float* data_;
   int64_t numel_;
   size_t block_bytes_;  // size class of the block in the pool
+  uint64_t version_ = 0;
 };
 
 // Counters of the pool, for tests and benchmarks of allocation churn.

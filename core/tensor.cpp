@@ -68,10 +68,13 @@ void strided_copy(const Tensor& dst, const Tensor& src) {
                       });
 }
 
-void check_inplace_allowed(const Tensor& t, const char* op) {
+// Every in-place method starts here: refuses a tensor of the graph, and counts the write on the
+// storage so that backward refuses to use a saved value that it changed (core/autograd.h).
+void begin_inplace(const Tensor& t, const char* op) {
   DD_CHECK(!(grad_enabled() && (t.requires_grad() || t.grad_fn())), op,
            ": in-place update of a tensor that is part of the autograd graph; use a NoGradGuard "
            "or an out-of-place op");
+  t.impl().storage->bump_version();
 }
 
 }  // namespace
@@ -348,7 +351,7 @@ Tensor Tensor::detach() const {
 // ---- in place ----
 
 Tensor& Tensor::fill_(float value) {
-  check_inplace_allowed(*this, "fill_");
+  begin_inplace(*this, "fill_");
   if (is_contiguous()) {
     std::fill_n(data(), numel(), value);
   } else {
@@ -358,13 +361,13 @@ Tensor& Tensor::fill_(float value) {
 }
 
 Tensor& Tensor::copy_(const Tensor& src) {
-  check_inplace_allowed(*this, "copy_");
+  begin_inplace(*this, "copy_");
   strided_copy(*this, src.detach().expand(shape()));
   return *this;
 }
 
 Tensor& Tensor::add_(const Tensor& other, float alpha) {
-  check_inplace_allowed(*this, "add_");
+  begin_inplace(*this, "add_");
   DD_CHECK(is_contiguous(), "add_: target must be contiguous, got strides ",
            dd::shape_str(strides()));
   Tensor o = other.detach().expand(shape()).contiguous();
@@ -377,7 +380,7 @@ Tensor& Tensor::add_(const Tensor& other, float alpha) {
 }
 
 Tensor& Tensor::mul_(float value) {
-  check_inplace_allowed(*this, "mul_");
+  begin_inplace(*this, "mul_");
   DD_CHECK(is_contiguous(), "mul_: target must be contiguous");
   float* d = data();
   const int64_t n = numel();

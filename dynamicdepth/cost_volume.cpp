@@ -323,7 +323,12 @@ Tensor feature_max_cost(const Tensor& F_t, const Tensor& F_s, const Tensor& pos,
       const Tensor pad = Tensor::full({radius, C, h, w}, -std::numeric_limits<float>::infinity());
       const Tensor padded = concat({pad, spatial, pad}, 0);  // [P + 2 r, C, h, w]
       pooled = padded.narrow(0, 0, P);
-      for (int j = 1; j < k; ++j) pooled = maximum(pooled, padded.narrow(0, j, P));
+      // The earlier bin wins a tie and takes the gradient, as max_pool3d's first index does
+      // (maximum would split it).
+      for (int j = 1; j < k; ++j) {
+        const Tensor next = padded.narrow(0, j, P);
+        pooled = where(lt(pooled, next), next, pooled);
+      }
     }
     const Tensor feat = warped + occ_b * (pooled - warped);
     costs.push_back(mean(abs(F_t.narrow(0, b, 1) - feat), {1}).unsqueeze(0));  // [1, P, h, w]

@@ -88,9 +88,9 @@ inline void pixel_maps(const Window& w, float g, const Maps& m, int64_t j) {
   const float inv_d = 1.f / (t.B1 * t.B2);
   const float S = (t.A1 * t.A2) / (t.B1 * t.B2);
   const float l = (1.f - S) * 0.5f;
-  const float k = (l > 0.f && l < 1.f) ? -0.5f * kNinth * g : 0.f;  // dL/dSSIM, times 1/9
-  const float a1 = k * t.A2 * inv_d;                                // dL/dA1
-  const float a2 = k * t.A1 * inv_d;                                // dL/dA2
+  const float k = (l >= 0.f && l <= 1.f) ? -0.5f * kNinth * g : 0.f;  // dL/dSSIM, times 1/9
+  const float a1 = k * t.A2 * inv_d;                                  // dL/dA1
+  const float a2 = k * t.A1 * inv_d;                                  // dL/dA2
   const float ks = k * S * inv_d;
   const float b1 = -ks * t.B2;  // dL/dB1 = -k S / B1
   const float b2 = -ks * t.B1;  // dL/dB2 = -k S / B2

@@ -25,7 +25,8 @@ namespace kernels {
 void ssim_loss_forward(const float* x, const float* y, float* out, int64_t P, int64_t H, int64_t W);
 
 // x, y, gout [P, H, W] -> dx, dy [P, H, W] (overwritten; either may be null). The gradient of
-// the clamp is taken as 1 strictly inside (0, 1) and 0 elsewhere (like dd::clamp).
+// the clamp is taken as 1 on [0, 1], bounds included, and 0 outside (PyTorch's clamp, like
+// dd::clamp).
 void ssim_loss_backward(const float* x, const float* y, const float* gout, float* dx, float* dy,
                         int64_t P, int64_t H, int64_t W);
 

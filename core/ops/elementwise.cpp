@@ -88,24 +88,35 @@ Tensor div(const Tensor& a, const Tensor& b) {
 
 namespace {
 
-// minimum/maximum: the gradient goes to the chosen side; `a_wins(x, y)` says when that is a.
+// minimum/maximum with PyTorch's forward and backward (derivatives.yaml): the result is NaN when
+// either side is; a gets the gradient unless b wins strictly, b unless a wins strictly, and a tie
+// gives each half. `a_wins(x, y)` is x < y for minimum, x > y for maximum (false for NaN, so a NaN
+// side gets the whole gradient, as in PyTorch).
 template <typename AWins>
 Tensor select_binary(const Tensor& a, const Tensor& b, AWins a_wins, const char* name) {
   const profile::Scope profile_scope(name);
   Tensor out = binary_map(
-      a, b, [a_wins](float x, float y) { return a_wins(x, y) ? x : y; }, name);
+      a, b,
+      [a_wins](float x, float y) { return (x != x || y != y) ? x + y : (a_wins(y, x) ? y : x); },
+      name);
   record(name, out, {a, b},
          [a = a.detach(), b = b.detach(), a_wins, name](const Tensor& g, const Needs& n) {
            Grads grads(2);
            if (n[0]) {
              Tensor ga = ternary_map(
-                 g, a, b, [a_wins](float gg, float x, float y) { return a_wins(x, y) ? gg : 0.f; },
+                 g, a, b,
+                 [a_wins](float gg, float x, float y) {
+                   return x == y ? 0.5f * gg : (a_wins(y, x) ? 0.f : gg);
+                 },
                  name);
              grads[0] = sum_to(ga, a.shape());
            }
            if (n[1]) {
              Tensor gb = ternary_map(
-                 g, a, b, [a_wins](float gg, float x, float y) { return a_wins(x, y) ? 0.f : gg; },
+                 g, a, b,
+                 [a_wins](float gg, float x, float y) {
+                   return x == y ? 0.5f * gg : (a_wins(x, y) ? 0.f : gg);
+                 },
                  name);
              grads[1] = sum_to(gb, b.shape());
            }
@@ -118,12 +129,12 @@ Tensor select_binary(const Tensor& a, const Tensor& b, AWins a_wins, const char*
 
 Tensor minimum(const Tensor& a, const Tensor& b) {
   return select_binary(
-      a, b, [](float x, float y) { return x <= y; }, "minimum");
+      a, b, [](float x, float y) { return x < y; }, "minimum");
 }
 
 Tensor maximum(const Tensor& a, const Tensor& b) {
   return select_binary(
-      a, b, [](float x, float y) { return x >= y; }, "maximum");
+      a, b, [](float x, float y) { return x > y; }, "maximum");
 }
 
 Tensor where(const Tensor& cond, const Tensor& a, const Tensor& b) {
@@ -272,7 +283,7 @@ Tensor clamp(const Tensor& a, float lo, float hi) {
   DD_CHECK(lo <= hi, "clamp: lo must be <= hi, got lo = ", lo, ", hi = ", hi);
   return unary_op(
       a, [lo, hi](float x) { return x < lo ? lo : (x > hi ? hi : x); },
-      [lo, hi](float x, float) { return select_bits(x > lo && x < hi, 1.f, 0.f); }, "clamp");
+      [lo, hi](float x, float) { return select_bits(x >= lo && x <= hi, 1.f, 0.f); }, "clamp");
 }
 
 Tensor relu(const Tensor& a) {

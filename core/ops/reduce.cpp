@@ -107,7 +107,9 @@ Shape all_dims(const Tensor& a) {
   return d;
 }
 
-// values and indices of the extremum along dim (first one on ties); `better(x, best)`.
+// values and indices of the extremum along dim (first one on ties); `better(x, best)`. A NaN
+// beats every number and the first NaN of a row wins, as in PyTorch: the NaN reaches the result
+// instead of being skipped (a comparison with NaN is false, so `better` alone would skip it).
 template <typename Better>
 std::pair<Tensor, Tensor> extremum(const Tensor& a, int64_t dim_in, bool keepdim, Better better,
                                    const char* name) {
@@ -123,8 +125,8 @@ std::pair<Tensor, Tensor> extremum(const Tensor& a, int64_t dim_in, bool keepdim
   for (int64_t r = 0; r < R; ++r) {
     const float* row = x + r * C;
     int64_t best = 0;
-    for (int64_t c = 1; c < C; ++c) {
-      if (better(row[c], row[best])) best = c;
+    for (int64_t c = 1; c < C && !std::isnan(row[best]); ++c) {
+      if (better(row[c], row[best]) || std::isnan(row[c])) best = c;
     }
     values.data()[r] = row[best];
     indices.data()[r] = static_cast<float>(best);

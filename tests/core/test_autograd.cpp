@@ -145,3 +145,27 @@ TEST_CASE("backward checks the root", "[autograd]") {
   CHECK_THROWS_WITH(mul(x, 2.f).backward(Tensor::ones({3})),
                     Catch::Contains("gradient of shape [3] for a root of shape [2]"));
 }
+
+TEST_CASE("backward refuses a saved tensor that was written in place after its op", "[autograd]") {
+  // y = x * c saves c; with c filled with 5 after the op, the gradient would be 5 instead of 2.
+  Tensor x = Tensor::ones({2}).set_requires_grad();
+  Tensor c = Tensor::full({2}, 2.f);
+  Tensor y = sum(mul(x, c));
+  c.fill_(5.f);
+  CHECK_THROWS_WITH(y.backward(), Catch::Contains("input 1 of 'mul' was written in place") &&
+                                      Catch::Contains("version 0, now 1"));
+  // Through a view: exp saves its output; a write into a detached view of it is seen too.
+  Tensor e = exp(x);
+  {
+    NoGradGuard no_grad;
+    e.detach().narrow(0, 0, 1).add_(Tensor::ones({1}));
+  }
+  CHECK_THROWS_WITH(e.backward(Tensor::ones({2})),
+                    Catch::Contains("the output of 'exp' was written in place"));
+  // Written into a clone instead, the graph stays usable: d(x * 2)/dx = 2.
+  Tensor c2 = Tensor::full({2}, 2.f);
+  Tensor y2 = sum(mul(x, c2));
+  c2.clone().fill_(5.f);
+  y2.backward();
+  CHECK(x.grad().to_vector() == std::vector<float>{2.f, 2.f});
+}

@@ -1,6 +1,7 @@
 // Pointwise ops: values on hand-checkable inputs and finite-difference gradients.
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <limits>
 
 #include "core/kernels/exp.h"
 #include "core/ops.h"
@@ -68,6 +69,40 @@ TEST_CASE("minimum and maximum send the gradient to the chosen side", "[elementw
   }
   check_gradients([](const std::vector<Tensor>& v) { return minimum(v[0], v[1]); }, {a, b});
   check_gradients([](const std::vector<Tensor>& v) { return maximum(v[0], v[1]); }, {a, b});
+}
+
+TEST_CASE("minimum and maximum split a tie and carry a NaN as PyTorch", "[elementwise]") {
+  // PyTorch (derivatives.yaml): a side gets the gradient unless the other wins strictly, so a
+  // tie gives each side half, and a NaN on either side is the result and sends the whole gradient
+  // to both sides (every comparison with it is false).
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  Tensor a = Tensor::from_vector({1, 2, 3, nan, 5}, {5}).set_requires_grad();
+  Tensor b = Tensor::from_vector({1, 1, 4, 0, nan}, {5}).set_requires_grad();
+  const Tensor big = maximum(a, b);
+  const std::vector<float> v = big.to_vector();
+  CHECK(v[0] == 1.f);
+  CHECK(v[1] == 2.f);
+  CHECK(v[2] == 4.f);
+  CHECK(std::isnan(v[3]));
+  CHECK(std::isnan(v[4]));
+  sum(big).backward();
+  CHECK(a.grad().to_vector() == std::vector<float>{0.5f, 1, 0, 1, 1});
+  CHECK(b.grad().to_vector() == std::vector<float>{0.5f, 0, 1, 1, 1});
+  a.zero_grad();
+  b.zero_grad();
+  const Tensor small = minimum(a, b);
+  CHECK(small.to_vector()[1] == 1.f);
+  CHECK(std::isnan(small.to_vector()[3]));
+  sum(small).backward();
+  CHECK(a.grad().to_vector() == std::vector<float>{0.5f, 0, 1, 1, 1});
+  CHECK(b.grad().to_vector() == std::vector<float>{0.5f, 1, 0, 1, 1});
+}
+
+TEST_CASE("clamp passes the gradient at its bounds as PyTorch", "[elementwise]") {
+  // torch.clamp's backward keeps the gradient where lo <= x <= hi: 1 at -0.5 and 0.5 themselves.
+  Tensor x = Tensor::from_vector({-1, -0.5f, 0, 0.5f, 1}, {5}).set_requires_grad();
+  sum(clamp(x, -0.5f, 0.5f)).backward();
+  CHECK(x.grad().to_vector() == std::vector<float>{0, 1, 1, 1, 0});
 }
 
 TEST_CASE("unary ops: gradients", "[elementwise]") {

@@ -52,6 +52,23 @@ TEST_CASE("min, max, argmin, argmax over a dim", "[reduce]") {
   check_gradients([](const std::vector<Tensor>& v) { return max(v[0], -1, true).first; }, {x});
 }
 
+TEST_CASE("min and max over a dim return the first NaN of a row as PyTorch", "[reduce]") {
+  // torch.max(a, 1) on these rows: (3, 1), (nan, 1), (nan, 0); the gradient goes to that index. A
+  // comparison with NaN is false, so without the rule row 1 would give 5 and hide the NaN.
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  Tensor a = Tensor::from_vector({1, 3, 3, 2, 2, nan, 5, nan, nan, 0, 0, 0}, {3, 4});
+  a.set_requires_grad();
+  auto [v, i] = max(a, 1);
+  CHECK(v.to_vector()[0] == 3.f);
+  CHECK(std::isnan(v.to_vector()[1]));
+  CHECK(std::isnan(v.to_vector()[2]));
+  CHECK(i.to_vector() == std::vector<float>{1, 1, 0});
+  sum(v).backward();
+  CHECK(a.grad().to_vector() == std::vector<float>{0, 1, 0, 0, 0, 1, 0, 0, 1, 0, 0, 0});
+  CHECK(argmin(a, 1).to_vector() == std::vector<float>{0, 1, 0});
+  CHECK(argmax(a.narrow(1, 2, 2), 1).to_vector() == std::vector<float>{0, 1, 0});
+}
+
 TEST_CASE("matmul 2-d and batched", "[reduce]") {
   Tensor a = Tensor::from_vector({1, 2, 3, 4, 5, 6}, {2, 3});
   Tensor b = Tensor::from_vector({1, 0, 0, 1, 1, 1}, {3, 2});

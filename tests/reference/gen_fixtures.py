@@ -11,7 +11,8 @@ How a case is made:
   - inputs are drawn at random, then rounded to float32 (the values the C++ test will see), and kept
     away from the op's kinks (|x| > 0.05 from 0 for abs/relu/elu, from lo/hi for clamp, no ties for
     min/max/max_pool, bilinear sample points away from integer pixel positions), so that the
-    reference gradient is the one every correct implementation must give;
+    reference gradient is the one every correct implementation must give; the "on the kinks" cases
+    then put inputs exactly on them, to pin PyTorch's subgradients there;
   - the forward output and the gradients of sum(out * gout) with respect to every differentiable
     input ("grad_<input>") are computed in float64 from those float32 values, then stored as
     float32: the reference is exact to float32 and only our float32 arithmetic is being tested;
@@ -696,6 +697,71 @@ def _ssim_corr():
     x = uniform(2, 3, 6, 8)
     y = f32((0.8 * x + 0.2 * torch.rand(2, 3, 6, 8, dtype=torch.float64)).clamp(0, 1))
     return make("ssim_loss", dict(x=x, y=y), "xy", ssim_loss)
+
+
+# ---- on the kinks: PyTorch's choice where the derivative is not defined ----
+# The cases above keep away from the kinks. These put inputs exactly on them, so that the tests
+# pin our subgradients to PyTorch's: clamp passes the gradient at its bounds, minimum/maximum split
+# a tie in halves, min/max over a dim and max_pool2d give it to the first extremum (in scan order),
+# relu and abs give 0 at 0, elu gives alpha at 0.
+
+
+def on_grid(*shape):
+    """Multiples of 0.5 in [-1.5, 1.5]: exact zeros, exact ties, exact clamp bounds."""
+    return torch.randint(-3, 4, shape).to(torch.float64) / 2
+
+
+for _name, _f in [("minimum", torch.minimum), ("maximum", torch.maximum)]:
+    @case(f"{_name}-ties")
+    def _minmax_ties(_f=_f, _name=_name):
+        a, b = on_grid(*A_SHAPE), on_grid(*A_SHAPE)
+        assert (a == b).any()
+        return make(_name, dict(a=a, b=b), "ab", lambda a, b: _f(a, b))
+
+
+@case("clamp-at_bounds")
+def _clamp_bounds():
+    a = on_grid(*A_SHAPE)
+    assert (a == 0.5).any() and (a == -0.5).any()
+    return make("clamp", dict(a=a), "a", lambda a: a.clamp(-0.5, 0.5), dict(lo=-0.5, hi=0.5))
+
+
+for _name, _f in [("relu", F.relu), ("abs", torch.abs)]:
+    @case(f"{_name}-at_zero")
+    def _at_zero(_f=_f, _name=_name):
+        a = on_grid(*A_SHAPE)
+        assert (a == 0).any()
+        return make(_name, dict(a=a), "a", lambda a: _f(a))
+
+
+@case("elu-at_zero")
+def _elu_zero():
+    return make("elu", dict(a=on_grid(*A_SHAPE)), "a", lambda a: F.elu(a, 0.5), dict(alpha=0.5))
+
+
+for _name in ["min", "max"]:
+    @case(f"{_name}-dim1_ties")
+    def _minmax_dim_ties(_name=_name):
+        f = torch.min if _name == "min" else torch.max
+
+        def fn(a):
+            values, indices = f(a, dim=1)
+            return dict(out=values, indices=indices.double())
+
+        return make(_name, dict(a=on_grid(*R_SHAPE)), "a", fn, dict(dim=1, keepdim=False),
+                    int_outputs=["indices"])
+
+
+@case("max_pool2d-k3_s2_p1_ties")
+def _maxpool_ties():
+    return make("max_pool2d", dict(x=on_grid(*P_SHAPE)), "x", lambda x: F.max_pool2d(x, 3, 2, 1),
+                dict(kernel=3, stride=2, padding=1))
+
+
+@case("max_pool2d-k3_s2_p1_n1_ties")  # the vectorised interior path
+def _maxpool_n1_ties():
+    return make("max_pool2d", dict(x=on_grid(1, 3, 21, 38)), "x",
+                lambda x: F.max_pool2d(x, 3, 2, 1), dict(kernel=3, stride=2, padding=1))
 
 
 # ---- running a case and writing its file ----
