@@ -41,6 +41,48 @@ add_compile_options($<$<CONFIG:Release>:-O3>)
 # (docs/BENCHMARKS.md section 5). Results are the same: sqrt is correctly rounded either way.
 add_compile_options(-fno-math-errno)
 
+# GCC 12.2 with AVX-512 stores some blocks of constants wrongly (cmake/constant_store_probe.cpp says
+# which). The probe is built with this project's flags and run; if it fails, the SLP vectoriser
+# that makes those stores is turned off for every target, and the probe must pass with that.
+set(DD_PROBE_FLAGS -O3 -fno-math-errno)
+if(DD_MARCH)
+  list(APPEND DD_PROBE_FLAGS -march=${DD_MARCH})
+elseif(DD_NATIVE)
+  list(APPEND DD_PROBE_FLAGS -march=native)
+endif()
+function(dd_probe_constant_stores result extra_flags)
+  # Names of their own per call: try_run keeps its results in the cache.
+  try_run(run_status_${result} compiled_${result} ${CMAKE_BINARY_DIR}/probes
+          ${CMAKE_SOURCE_DIR}/cmake/constant_store_probe.cpp
+          COMPILE_DEFINITIONS ${DD_PROBE_FLAGS} ${extra_flags}
+          CXX_STANDARD 17
+          COMPILE_OUTPUT_VARIABLE compile_output RUN_OUTPUT_VARIABLE run_output)
+  if(NOT compiled_${result})
+    message(FATAL_ERROR "cmake/constant_store_probe.cpp did not compile:\n${compile_output}")
+  endif()
+  if(run_status_${result} EQUAL 0)
+    set(${result} TRUE PARENT_SCOPE)
+  else()
+    set(${result} FALSE PARENT_SCOPE)
+    string(JOIN " " flags ${DD_PROBE_FLAGS} ${extra_flags})
+    string(STRIP "${run_output}" run_output)
+    message(STATUS "constant store probe with ${flags}: ${run_output}")
+  endif()
+endfunction()
+dd_probe_constant_stores(DD_CONSTANT_STORES_OK "")
+if(NOT DD_CONSTANT_STORES_OK)
+  dd_probe_constant_stores(DD_CONSTANT_STORES_OK_NO_SLP -fno-tree-slp-vectorize)
+  if(NOT DD_CONSTANT_STORES_OK_NO_SLP)
+    message(FATAL_ERROR "This compiler (${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}) "
+                        "stores constant tables wrongly even with -fno-tree-slp-vectorize; "
+                        "configure with -DDD_MARCH=x86-64-v3 (no AVX-512) or another compiler")
+  endif()
+  message(STATUS "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION} stores some constant "
+                 "blocks wrongly with these flags (cmake/constant_store_probe.cpp): building "
+                 "with -fno-tree-slp-vectorize")
+  add_compile_options(-fno-tree-slp-vectorize)
+endif()
+
 add_subdirectory(core)
 add_subdirectory(geometry)
 add_subdirectory(nn)
