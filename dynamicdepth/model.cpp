@@ -144,7 +144,9 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
     std::vector<bool> use_cv(batch.size);
     for (int64_t b = 0; b < batch.size; ++b) use_cv[b] = batch.zero_pose.data()[b] == 0.f;
     const Tensor T_cv = zero_poses_to_identity(out.T_prev.detach(), batch.zero_pose);
-    const Tensor O_q = c.occlusion_aware_cv && c.domd ? quarter(out.domd_prev.occluded) : Tensor();
+    const Tensor O_q = c.occlusion_aware_cv && c.domd
+                           ? cost_volume_occlusion(out.domd_prev.occluded, batch.static_camera)
+                           : Tensor();
     MatchingNet::Output mf = matching->forward(A_t, lookup, batch.K[2], batch.inv_K[2], T_cv, O_q,
                                                use_cv, cost_volume_options());
     out.disp_multi = mf.disparities;
@@ -152,6 +154,15 @@ StepResult DynamicDepthModel::training_step(const data::Batch& batch, Phase phas
     out.cv_confidence = mf.cost_volume.confidence;
   }
   return step_losses(c, batch, out, phase, gen);
+}
+
+Tensor cost_volume_occlusion(const Tensor& occluded, const Tensor& static_camera) {
+  NoGradGuard no_grad;
+  DD_CHECK(
+      occluded.dim() == 4 && static_camera.dim() == 1 && static_camera.size(0) == occluded.size(0),
+      "cost_volume_occlusion: O must be [B, 1, H, W] and static_camera [B], got ",
+      occluded.shape_str(), " and ", static_camera.shape_str());
+  return mul(quarter(occluded), one_minus(per_sample(static_camera)));
 }
 
 Prediction DynamicDepthModel::predict(const Tensor& prev, const Tensor& target,

@@ -64,4 +64,9 @@ class DynamicDepthModel : public nn::Module {
   bool frozen_ = false;
 };
 
+// The occlusion the training cost volume is given: O_{t-1} [B, 1, H, W] averaged to the
+// quarter-scale grid [B, 1, H/4, W/4], and zero for the samples whose lookup is the target itself
+// (`static_camera` [B] is 1): those hold no region that t-1 never saw.
+Tensor cost_volume_occlusion(const Tensor& occluded, const Tensor& static_camera);
+
 }  // namespace dd::dynamicdepth

@@ -226,3 +226,22 @@ TEST_CASE("zero_init_residual starts every ResNet block as its shortcut", "[netw
     }
   }
 }
+
+TEST_CASE("a static-camera sample's cost volume gets no occlusion from t-1", "[networks]") {
+  // Sample 0 keeps its occlusion, averaged over 4x4 blocks: the left half of an 8x8 O gives the
+  // 2x2 grid's left column 1, the right 0. Sample 1 looks up the target itself (static camera),
+  // which has no region that t-1 never saw: all zeros.
+  Tensor O = Tensor::zeros({2, 1, 8, 8});
+  for (int64_t b = 0; b < 2; ++b) {
+    for (int64_t y = 0; y < 8; ++y) {
+      for (int64_t x = 0; x < 4; ++x) O.data()[(b * 8 + y) * 8 + x] = 1.f;
+    }
+  }
+  const Tensor Oq = cost_volume_occlusion(O, Tensor::from_vector({0, 1}, {2}));
+  REQUIRE(Oq.shape() == Shape{2, 1, 2, 2});
+  // (This expected vector is the one GCC 12.2 with AVX-512 stored as {1, 0, 1, 0, 1, 0, 1, 0}:
+  // cmake/constant_store_probe.cpp.)
+  CHECK(Oq.to_vector() == std::vector<float>{1, 0, 1, 0, 0, 0, 0, 0});
+  CHECK_THROWS_WITH(cost_volume_occlusion(O, Tensor::zeros({3})),
+                    Catch::Contains("static_camera [B], got [2, 1, 8, 8] and [3]"));
+}
