@@ -29,8 +29,8 @@ Tensor exp(const Tensor& a);
 Tensor log(const Tensor& a);
 Tensor abs(const Tensor& a);  // subgradient 0 at 0
 Tensor sqrt(const Tensor& a);
-Tensor clamp(const Tensor& a, float lo,
-             float hi);  // gradient 1 on [lo, hi], bounds included (PyTorch)
+// clamp's gradient is 1 on [lo, hi], the bounds included (PyTorch's), and 0 outside.
+Tensor clamp(const Tensor& a, float lo, float hi);
 Tensor relu(const Tensor& a);
 Tensor elu(const Tensor& a, float alpha = 1.f);
 Tensor sigmoid(const Tensor& a);

@@ -17,6 +17,13 @@ Tensor grid_sample(const Tensor& x, const Tensor& grid, Padding padding, bool al
            "grid_sample: grid must be [N, Ho, Wo, 2] with N = ", N, ", got ", grid.shape_str());
   DD_CHECK(H > 0 && W > 0, "grid_sample: input must have H, W > 0, got ", x.shape_str());
   const int64_t Ho = grid.size(1), Wo = grid.size(2);
+  // The kernels index a plane with 32-bit offsets (gathers of 16 lanes); 2^30 leaves room for the
+  // taps one row and one column past an offset.
+  constexpr int64_t kMaxPlane = int64_t(1) << 30;
+  DD_CHECK(H * W <= kMaxPlane && Ho * Wo <= kMaxPlane,
+           "grid_sample: planes of at most 2^30 pixels ",
+           "(the kernels' 32-bit offsets), got an input of ", x.shape_str(), " and a grid of ",
+           grid.shape_str());
   const bool border = padding == Padding::Border;
   const Tensor xc = x.detach().contiguous(), gc = grid.detach().contiguous();
   Tensor out = Tensor::empty({N, C, Ho, Wo});

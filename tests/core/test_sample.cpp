@@ -406,6 +406,15 @@ TEST_CASE("resampling ops: bad arguments throw with the expected message", "[sam
   CHECK_THROWS_WITH(dd::grid_sample(Tensor::zeros({3, 5, 7}), Tensor::zeros({3, 4, 4, 2}),
                                     dd::Padding::Zeros, false),
                     Catch::Contains("grid_sample: input must be 4-d [N, C, H, W], got [3, 5, 7]"));
+  // A plane past the kernels' 32-bit offsets is refused before anything is allocated: a
+  // broadcast view of 32768 x 32769 pixels (2^30 + 32768) holds one float.
+  const Tensor huge = Tensor::zeros({1, 1, 1, 1}).expand({1, 1, 32768, 32769});
+  CHECK_THROWS_WITH(dd::grid_sample(huge, Tensor::zeros({1, 4, 4, 2}), dd::Padding::Zeros, false),
+                    Catch::Contains("grid_sample: planes of at most 2^30 pixels") &&
+                        Catch::Contains("got an input of [1, 1, 32768, 32769]"));
+  CHECK_THROWS_WITH(dd::grid_sample(x, Tensor::zeros({2, 1, 1, 2}).expand({2, 32768, 32769, 2}),
+                                    dd::Padding::Zeros, false),
+                    Catch::Contains("a grid of [2, 32768, 32769, 2]"));
   CHECK_THROWS_WITH(
       dd::upsample_nearest2d(Tensor::zeros({5, 7}), 2),
       Catch::Contains("upsample_nearest2d: input must be 4-d [N, C, H, W], got [5, 7]"));
