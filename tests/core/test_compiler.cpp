@@ -5,7 +5,7 @@
 // whose flags escaped the probe fails here instead of computing with wrong constants.
 #include <catch2/catch.hpp>
 
-#include "../cmake/constant_store_cases.h"
+#include "cmake/constant_store_cases.h"
 
 TEST_CASE("constant tables are stored as written by the compiler", "[compiler]") {
   // 0 wrong values expected; with GCC 12.2, -O3 -march=native on an AVX-512 CPU and without
