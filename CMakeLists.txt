@@ -30,11 +30,13 @@ target_compile_options(dd_warnings INTERFACE -Wall -Wextra -Wno-psabi)
 if(DD_WERROR)
   target_compile_options(dd_warnings INTERFACE -Werror)
 endif()
+set(DD_MARCH_FLAG "")
 if(DD_MARCH)
-  add_compile_options(-march=${DD_MARCH})
+  set(DD_MARCH_FLAG -march=${DD_MARCH})
 elseif(DD_NATIVE)
-  add_compile_options(-march=native)
+  set(DD_MARCH_FLAG -march=native)
 endif()
+add_compile_options(${DD_MARCH_FLAG})
 add_compile_options($<$<CONFIG:Release>:-O3>)
 # No errno from the maths functions (we never read it): without this GCC keeps every std::sqrt in
 # a loop scalar, for the errno of a negative argument, and Adam's update took five times as long
@@ -44,12 +46,8 @@ add_compile_options(-fno-math-errno)
 # GCC 12.2 with AVX-512 stores some blocks of constants wrongly (cmake/constant_store_probe.cpp says
 # which). The probe is built with this project's flags and run; if it fails, the SLP vectoriser
 # that makes those stores is turned off for every target, and the probe must pass with that.
-set(DD_PROBE_FLAGS -O3 -fno-math-errno)
-if(DD_MARCH)
-  list(APPEND DD_PROBE_FLAGS -march=${DD_MARCH})
-elseif(DD_NATIVE)
-  list(APPEND DD_PROBE_FLAGS -march=native)
-endif()
+# (-O3, the Release level: the wrong stores need -O2 or more.)
+set(DD_PROBE_FLAGS -O3 -fno-math-errno ${DD_MARCH_FLAG})
 function(dd_probe_constant_stores result extra_flags)
   # Names of their own per call: try_run keeps its results in the cache.
   try_run(run_status_${result} compiled_${result} ${CMAKE_BINARY_DIR}/probes
